@@ -62,11 +62,12 @@ def main(argv=None):
                 c_distance.append(np.linalg.norm(qpos[-1, :2] - qpos[0, :2]))
             c_distance = np.array(c_distance)
         phys = rollout.physics(spec, n if args.impl == "warp" else None)
-        _, run_s = timed(
-            lambda p, phys=phys, spec=spec: rollout._evaluate_jit(phys, p, arch, args.steps, spec),
-            pop,
-        )
-        fit = rollout._evaluate_jit(phys, pop, arch, args.steps, spec)
+
+        def run(p, phys=phys, spec=spec):
+            return rollout._evaluate_jit(phys, p, arch, args.steps, spec, n)
+
+        _, run_s = timed(run, pop)
+        fit = rollout._evaluate_jit(phys, pop, arch, args.steps, spec, n)
         distance = np.asarray(fit.distance)
         row = {
             "iterations": iterations,

@@ -70,20 +70,20 @@ def timed(fn, *args, repeats=2):
     return first, best
 
 
-def bench_evaluate(spec, batch, steps, key):
+def bench_evaluate(spec, batch, steps, key, repeats=2):
     pop = genome.init_population(key, batch)
     phys = rollout.physics(spec, batch if spec.impl == "warp" else None)
     arch = jnp.full((batch,), 3, jnp.int32)
     fn = rollout._evaluate_jit
-    compiled = fn.lower(phys, pop, arch, steps, spec).compile()
+    compiled = fn.lower(phys, pop, arch, steps, spec, batch).compile()
     mem = compiled.memory_analysis()
     mem_bytes = None
     if mem is not None:
         mem_bytes = int(
             mem.argument_size_in_bytes + mem.temp_size_in_bytes + mem.output_size_in_bytes
         )
-    first, best = timed(lambda p: fn(phys, p, arch, steps, spec), pop)
-    fit = fn(phys, pop, arch, steps, spec)
+    first, best = timed(lambda p: fn(phys, p, arch, steps, spec, batch), pop, repeats=repeats)
+    fit = fn(phys, pop, arch, steps, spec, batch)
     return {
         "compile_and_first_s": first,
         "run_s": best,

@@ -237,10 +237,49 @@ def children(
 # ---------------------------------------------------------------------------- the step
 
 
+class Proposal(NamedTuple):
+    """The next population before its evaluation (first half of `step`)."""
+
+    population: Genome  # leading axis N: survivors in place, children elsewhere
+    survivors: jax.Array  # bool (N,)
+    num_nondominated: jax.Array  # int32 ()
+
+
+def propose(state: State, key: jax.Array) -> Proposal:
+    """Selection and variation (steps 1-3 of the module docstring)."""
+    survivors, num_first = select(state.objectives, state.hyper, state.options)
+    kids = children(key, state.population, survivors, state.hyper, state.options)
+
+    def keep(old, new):
+        return jnp.where(survivors.reshape((-1,) + (1,) * (old.ndim - 1)), old, new)
+
+    population = jax.tree.map(keep, state.population, kids)
+    return Proposal(population, survivors, num_first)
+
+
+def accept(
+    state: State, proposal: Proposal, fresh: jax.Array, aux: Any = None
+) -> tuple[State, Info]:
+    """Second half of `step`: the proposal's objectives `fresh` (N, K) (survivors' rows unused)
+    and the evaluation's `aux` -> the next State and this generation's Info."""
+    survivors, population = proposal.survivors, proposal.population
+    objectives = jnp.where(survivors[:, None], state.objectives, fresh.astype(jnp.float32))
+    info = Info(
+        survivors=survivors,
+        num_survivors=jnp.sum(survivors, dtype=jnp.int32),
+        num_nondominated=proposal.num_nondominated,
+        mean_delta=jnp.mean(population.delta),
+        mean_eta=jnp.mean(population.eta),
+        aux=aux,
+    )
+    new = state._replace(population=population, objectives=objectives)
+    return new._replace(generation=state.generation + 1), info
+
+
 def step(
     state: State, key: jax.Array, evaluate: Callable[[Genome], tuple[jax.Array, Any]]
 ) -> tuple[State, Info]:
-    """One generation of any of the four algorithms (the module docstring gives the steps).
+    """One generation of any of the four algorithms: `propose`, evaluate, `accept`.
 
     Args:
       state: State with a population of N.
@@ -250,25 +289,9 @@ def step(
     Returns:
       The next State and this generation's Info.
     """
-    survivors, num_first = select(state.objectives, state.hyper, state.options)
-    kids = children(key, state.population, survivors, state.hyper, state.options)
-
-    def keep(old, new):
-        return jnp.where(survivors.reshape((-1,) + (1,) * (old.ndim - 1)), old, new)
-
-    population = jax.tree.map(keep, state.population, kids)
-    fresh, aux = evaluate(population)
-    objectives = jnp.where(survivors[:, None], state.objectives, fresh.astype(jnp.float32))
-    info = Info(
-        survivors=survivors,
-        num_survivors=jnp.sum(survivors, dtype=jnp.int32),
-        num_nondominated=num_first,
-        mean_delta=jnp.mean(population.delta),
-        mean_eta=jnp.mean(population.eta),
-        aux=aux,
-    )
-    new = state._replace(population=population, objectives=objectives)
-    return new._replace(generation=state.generation + 1), info
+    proposal = propose(state, key)
+    fresh, aux = evaluate(proposal.population)
+    return accept(state, proposal, fresh, aux)
 
 
 def run(

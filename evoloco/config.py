@@ -6,8 +6,8 @@ A config file has up to six top-level sections, each optional (missing keys keep
     evolution:  population, generations, steps, num_hidden
     study:      seeds, architectures, algorithms (the experiments run side by side)
     algorithms: {name: {option: value}} keyword options of evoloco.algorithms.ALGORITHMS[name]
-    run:        out_dir, name, chunk, checkpoint_every, ... (how a run is executed and saved;
-                never changes the results)
+    run:        out_dir, name, chunk, max_batch, checkpoint_every, ... (how a run is executed and
+                saved; never changes the results beyond float rounding)
     sweep:      {dotted.key: [value, ...]} one study per combination (only `evoloco study`)
 
 Names resolve like this: an existing path is read as is; a bare name such as "quick" is looked up
@@ -68,11 +68,15 @@ class StudyConfig:
 
 @dataclasses.dataclass(frozen=True)
 class RunConfig:
-    """How a run is executed and saved. Nothing here changes the evolved results."""
+    """How a run is executed and saved. Nothing here changes the evolved results (max_batch: not
+    beyond float rounding)."""
 
     out_dir: str = "runs"  # parent folder of run directories
     name: str | None = None  # run directory name; None: a timestamp
     chunk: int = 10  # generations per device call (progress, Ctrl-C and checkpoint granularity)
+    # most creatures simulated at once; None: all on an accelerator, 128 on the CPU. Changes
+    # results only at float-rounding level (MJX-JAX's batched solver rounds per batch)
+    max_batch: int | None = None
     checkpoint_every: int = 50  # generations between checkpoints; 0: only at the end and on Ctrl-C
     stop_after: int | None = None  # stop (checkpoint and exit) after this generation, to resume
     video: bool = True  # render the best gait at the end
@@ -304,6 +308,7 @@ def _validate_run(r: RunConfig) -> None:
         ok = bool(r.name) and "/" not in r.name and r.name not in (".", "..")
         _range("run.name", r.name, ok, "null or a folder name without '/'")
     _range("run.chunk", r.chunk, r.chunk >= 1, "an integer >= 1")
+    _range("run.max_batch", r.max_batch, r.max_batch is None or r.max_batch >= 1, "null or >= 1")
     _range("run.checkpoint_every", r.checkpoint_every, r.checkpoint_every >= 0, "an integer >= 0")
     if r.stop_after is not None:
         _range("run.stop_after", r.stop_after, r.stop_after >= 1, "null or an integer >= 1")

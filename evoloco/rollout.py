@@ -3,8 +3,8 @@
 A control step reads the 12 controller inputs from the current state (joint angles from qpos,
 touch as `sensordata > 0` from the last physics step's contacts), runs the controller, sets the
 servo targets to 10 y - 5 rad/s and advances the physics by `substeps` steps. An episode starts
-from the model's "home" keyframe. A world whose state goes non-finite is frozen at its last finite
-state, flagged `failed`, and given the worst f1 (distance 0).
+from the model's "home" keyframe. A world whose state or command goes non-finite is frozen at its
+last finite state, flagged `failed`, and given the worst f1 (distance 0).
 
 `simulate` and `evaluate` take physics options as QuadrupedSpec field names and look the compiled
 model up in a cache; `episode_batch` is the pure core that takes an explicit `Physics` (the
@@ -136,7 +136,8 @@ def _episode(
         y, context = controllers.forward(g, arch, x, context)
         target = controllers.motor_targets(y, max_speed)
         d_next, _ = jax.lax.scan(physics_step, d.replace(ctrl=target), None, length=substeps)
-        failed = failed | ~_finite(d_next)
+        # a non-finite command fails the world too: Warp's clamps turn NaN into a bound
+        failed = failed | ~_finite(d_next) | ~jnp.isfinite(target).all()
         d_next = d_next.replace(
             qpos=jnp.where(failed, d.qpos, d_next.qpos),
             qvel=jnp.where(failed, d.qvel, d_next.qvel),
@@ -179,56 +180,80 @@ def episode_batch(
     )
 
 
-def evaluate(population: Genome, arch, steps: int = 500, **physics_options) -> Fitness:
+CPU_MAX_BATCH = 128
+
+
+def default_max_batch() -> int | None:
+    """Most creatures simulated at once by default: all (None) on an accelerator, 128 on the CPU,
+    where XLA (jax 0.10, 2 cores) stalls on a single batch of about 240 or more MJX worlds."""
+    return CPU_MAX_BATCH if jax.default_backend() == "cpu" else None
+
+
+def episode_batches(
+    phys: Physics,
+    population: Genome,
+    arch: jax.Array,
+    steps: int,
+    spec: creature.QuadrupedSpec,
+    max_batch: int | None,
+) -> Fitness:
+    """`episode_batch` for a population of any size N, at most `max_batch` creatures at a time.
+
+    Above `max_batch` the population goes through a lax.map over batches inside the caller's
+    program (memory in flight: one batch); the last batch is padded by repeating the last
+    individual, and the padding is dropped. For impl="warp", `phys` must hold min(N, max_batch)
+    worlds (`physics(spec, batch_size(N, max_batch))`).
+    """
+    n = population.rho.shape[0]
+    size = batch_size(n, max_batch)
+    if size == n:
+        return episode_batch(phys, population, arch, steps, spec)
+    num = -(-n // size)
+    pad = num * size - n
+
+    def split(x):
+        x = jnp.concatenate([x, jnp.repeat(x[-1:], pad, axis=0)]) if pad else x
+        return x.reshape((num, size) + x.shape[1:])
+
+    batches = jax.tree.map(split, (population, arch))
+    fit = jax.lax.map(lambda b: episode_batch(phys, b[0], b[1], steps, spec), batches)
+    return jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:])[:n], fit)
+
+
+def batch_size(n: int, max_batch: int | None) -> int:
+    """Creatures per device batch for a population of n."""
+    if max_batch is not None and max_batch < 1:
+        raise ValueError(f"max_batch must be a positive integer or None, got {max_batch}")
+    return n if max_batch is None else min(n, max_batch)
+
+
+def evaluate(
+    population: Genome, arch, steps: int = 500, max_batch: int | None = None, **physics_options
+) -> Fitness:
     """Fitness of a population.
 
     Args:
       population: Genome with a leading axis N on every leaf.
       arch: NNType code, scalar or (N,), may be traced.
       steps: control steps per episode.
+      max_batch: most creatures simulated at once; a larger population goes through in batches
+        inside one compiled program. None: `default_max_batch()`.
       **physics_options: QuadrupedSpec fields (timestep, substeps, iterations, impl, ...).
     Returns:
       Fitness(distance (N,), hidden (N,), failed (N,)).
     """
     spec = spec_from_options(**physics_options)
     n = population.rho.shape[0]
-    phys = physics(spec, n if spec.impl == "warp" else None)
+    max_batch = default_max_batch() if max_batch is None else max_batch
+    size = batch_size(n, max_batch)
+    phys = physics(spec, size if spec.impl == "warp" else None)
     arch = jnp.broadcast_to(jnp.asarray(arch, jnp.int32), (n,))
-    return _evaluate_jit(phys, population, arch, steps, spec)
-
-
-@functools.partial(jax.jit, static_argnums=(3, 4))
-def _evaluate_jit(phys, population, arch, steps, spec):
-    return episode_batch(phys, population, arch, steps, spec)
-
-
-def evaluate_chunked(
-    population: Genome, arch, chunk: int, steps: int = 500, **physics_options
-) -> Fitness:
-    """`evaluate` for populations larger than fit on the device at once.
-
-    The population (leading axis N, a multiple of `chunk`) is evaluated `chunk` individuals at a
-    time by a lax.map inside one compiled program, so memory in flight is that of one chunk.
-    Not for impl="warp", whose batched state is sized per call.
-    """
-    spec = spec_from_options(**physics_options)
-    if spec.impl == "warp":
-        raise ValueError("evaluate_chunked supports impl='jax' only")
-    n = population.rho.shape[0]
-    if chunk < 1 or n % chunk:
-        raise ValueError(f"population size {n} must be a positive multiple of chunk {chunk}")
-    arch = jnp.broadcast_to(jnp.asarray(arch, jnp.int32), (n,))
-    return _evaluate_chunked_jit(physics(spec), population, arch, steps, spec, chunk)
+    return _evaluate_jit(phys, population, arch, steps, spec, size)
 
 
 @functools.partial(jax.jit, static_argnums=(3, 4, 5))
-def _evaluate_chunked_jit(phys, population, arch, steps, spec, chunk):
-    def split(x):
-        return x.reshape((-1, chunk) + x.shape[1:])
-
-    chunks = jax.tree.map(split, (population, arch))
-    fit = jax.lax.map(lambda c: episode_batch(phys, c[0], c[1], steps, spec), chunks)
-    return jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:]), fit)
+def _evaluate_jit(phys, population, arch, steps, spec, max_batch):
+    return episode_batches(phys, population, arch, steps, spec, max_batch)
 
 
 def simulate(g: Genome, arch, steps: int = 500, **physics_options) -> Trajectory:

@@ -413,7 +413,7 @@ def run(config: Config, run_dir: str | os.PathLike | None = None, resume: bool =
         run_dir = Path(run_dir)
         if not (run_dir / CONFIG_FILE).is_file():
             raise RunError(f"{run_dir} is not a run directory: it has no {CONFIG_FILE}")
-    study = study_mod.make_study(config)
+    study = study_mod.make_study(config, max_batch=config.run.max_batch)
     history: dict[str, np.ndarray] = {}
     state = None
     if resume:

@@ -1,7 +1,9 @@
 """A whole study in one compiled program (SPEC sections 4 and 6).
 
-Every experiment (algorithm x architecture x seed) is one lane of a vmap; the generation loop is a
-lax.scan inside one jit; the host only sees results per chunk of generations. The initial
+Every experiment (algorithm x architecture x seed) is one lane of a vmap over selection and
+variation; each generation the children of all experiments are simulated together as one flat
+population (in device-sized batches); the generation loop is a lax.scan inside one jit; the host
+only sees results per chunk of generations. The initial
 population and the per-generation keys depend only on the seed, so experiments with the same seed
 start from the same genomes and results pair up across algorithms and architectures, as in the
 thesis. Keys are derived from (seed, generation), so any chunking or a resume gives identical
@@ -69,8 +71,13 @@ def _seed_key(seed: jax.Array) -> jax.Array:
     return jax.random.key(seed)
 
 
-def make_study(config) -> Study:
-    """Compile-ready study for a Config (evoloco.config.Config)."""
+def make_study(config, max_batch: int | None = None) -> Study:
+    """Compile-ready study for a Config (evoloco.config.Config).
+
+    Every generation, the populations of all E experiments are evaluated together as one flat
+    population of E x N creatures, at most `max_batch` at a time (None:
+    `rollout.default_max_batch()`).
+    """
     spec, evo, plan = config.creature, config.evolution, config.study
     names = tuple(plan.algorithms)
     factories = []
@@ -79,9 +86,8 @@ def make_study(config) -> Study:
             raise ValueError(f"unknown algorithm {name!r}; allowed: {tuple(algorithms.ALGORITHMS)}")
         options = dict(config.algorithms.get(name, {}) or {})
         factories.append(algorithms.ALGORITHMS[name](evo.population, **options))
-    step = factories[0].step
-    if any(f.step is not step for f in factories):
-        raise ValueError("all algorithms of a study must share one step function")
+    if any(f.step is not algorithms.step for f in factories):
+        raise ValueError("a study runs algorithms built on the shared algorithms.step only")
     archs = np.array([arch_code(a) for a in plan.architectures], np.int32)
     seeds = np.array(plan.seeds, np.uint32)
     num_a, num_t, num_s, n = len(names), len(archs), len(seeds), evo.population
@@ -89,10 +95,18 @@ def make_study(config) -> Study:
     grid_alg = np.repeat(np.arange(num_a), num_t * num_s)
     grid_arch = np.tile(np.repeat(archs, num_s), num_a)
     grid_seed = np.tile(seeds, num_a * num_t)
-    phys = rollout.physics(spec, n if spec.impl == "warp" else None)
+    num_e = num_a * num_t * num_s
+    if max_batch is None:
+        max_batch = rollout.default_max_batch()
+    batch = rollout.batch_size(num_e * n, max_batch)
+    phys = rollout.physics(spec, batch if spec.impl == "warp" else None)
 
-    def evaluate(population: Genome, arch: jax.Array):
-        fit = rollout.episode_batch(phys, population, arch, evo.steps, spec)
+    def evaluate(populations: Genome, arch: jax.Array):
+        """Populations (E, N, ...), arch (E,) -> objectives (E, N, 2), failed (E, N)."""
+        flat = jax.tree.map(lambda x: x.reshape((num_e * n,) + x.shape[2:]), populations)
+        arch = jnp.repeat(arch, n)
+        fit = rollout.episode_batches(phys, flat, arch, evo.steps, spec, batch)
+        fit = jax.tree.map(lambda x: x.reshape((num_e, n) + x.shape[1:]), fit)
         return objectives_of(fit), fit.failed
 
     def first_population(seed):
@@ -103,7 +117,7 @@ def make_study(config) -> Study:
     def init() -> StudyState:
         pops = jax.vmap(first_population)(jnp.asarray(grid_seed))
         arch = jnp.asarray(grid_arch)
-        objectives, _ = jax.vmap(evaluate)(pops, arch)
+        objectives, _ = evaluate(pops, arch)
         states = []
         for a, factory in enumerate(factories):
             lanes = grid_alg == a
@@ -113,11 +127,13 @@ def make_study(config) -> Study:
         return StudyState(alg_state, arch, jnp.asarray(grid_seed), jnp.zeros((), jnp.int32))
 
     def one_generation(state: StudyState, _):
-        def lane(alg_state, arch, seed):
-            key = jax.random.fold_in(_seed_key(seed), state.generation + 1)
-            return step(alg_state, key, lambda pop: evaluate(pop, arch))
+        def key_of(seed):
+            return jax.random.fold_in(_seed_key(seed), state.generation + 1)
 
-        alg_state, info = jax.vmap(lane)(state.alg, state.arch, state.seed)
+        keys = jax.vmap(key_of)(state.seed)
+        proposal = jax.vmap(algorithms.propose)(state.alg, keys)
+        objectives, failed = evaluate(proposal.population, state.arch)
+        alg_state, info = jax.vmap(algorithms.accept)(state.alg, proposal, objectives, failed)
         distance = -alg_state.objectives[..., 0]
         front = jax.vmap(pareto.nondominated)(alg_state.objectives)
         record = History(

@@ -66,17 +66,20 @@ def test_bad_physics_option_is_rejected(population):
         rollout.evaluate(population, 0, steps=STEPS, iterations=0)
 
 
-def test_chunked_evaluation_equals_its_chunks_evaluated_alone(population):
-    # Each chunk is compared with the same individuals evaluated as one batch of their own: MJX's
+def test_batched_evaluation_equals_its_batches_evaluated_alone(population):
+    # Each batch is compared with the same individuals evaluated as one batch of their own: MJX's
     # vmapped solver makes float rounding depend on the batch, and contact dynamics amplify it
-    # (up to ~1% in f1 over 100 steps), so only equal batches give equal numbers.
-    chunk = N // 2
-    chunked = rollout.evaluate_chunked(population, 3, chunk=chunk, steps=STEPS)
-    for start in (0, chunk):
-        part = jax.tree.map(lambda x, s=start: x[s : s + chunk], population)
+    # (up to ~1% in f1 over 100 steps), so only equal batches give equal numbers. 16 in batches
+    # of 6: 6 + 6 + (4 + the last individual twice as padding).
+    batched = rollout.evaluate(population, 3, steps=STEPS, max_batch=6)
+    assert batched.distance.shape == (N,)
+    for start in (0, 6, 12):
+        idx = np.minimum(np.arange(start, start + 6), N - 1)
+        part = jax.tree.map(lambda x, idx=idx: x[idx], population)
         alone = rollout.evaluate(part, 3, steps=STEPS)
+        keep = slice(0, min(6, N - start))
         np.testing.assert_allclose(
-            chunked.distance[start : start + chunk], alone.distance, rtol=1e-6, atol=1e-9
+            batched.distance[start : start + 6], alone.distance[keep], rtol=1e-6, atol=1e-9
         )
-    with pytest.raises(ValueError, match="multiple of chunk"):
-        rollout.evaluate_chunked(population, 3, chunk=5, steps=STEPS)
+    with pytest.raises(ValueError, match="max_batch"):
+        rollout.evaluate(population, 3, steps=STEPS, max_batch=0)

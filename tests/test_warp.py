@@ -1,0 +1,102 @@
+"""MJX's Warp implementation (impl="warp") is the same physics as plain MuJoCo in C.
+
+Warp runs its kernels on the CPU too (through its LLVM backend), so the Warp code path of
+rollout and study is checked here without a GPU. Skipped where warp-lang is not installed.
+"""
+
+import types
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+import scipy.stats
+from mujoco import mjx
+from reference import c_episode
+
+from evoloco import creature, genome, rollout, study
+
+pytest.importorskip("warp")
+
+STEPS, N = 100, 16
+SPEC = creature.QuadrupedSpec(impl="warp")
+
+
+@pytest.fixture(scope="module")
+def model():
+    return rollout.mj_model(SPEC)
+
+
+@pytest.fixture(scope="module")
+def population():
+    return genome.init_population(jax.random.key(1), N)
+
+
+@pytest.fixture(scope="module")
+def warp_fitness(population):
+    return rollout.evaluate(population, 3, steps=STEPS, impl="warp")
+
+
+def test_warp_distances_rank_like_c(model, population, warp_fitness):
+    c_distance = []
+    for k in range(N):
+        omega = np.asarray(population.omega[k], np.float64)
+        qpos, *_ = c_episode(model, omega, np.asarray(population.rho[k]), 3, STEPS, 4)
+        c_distance.append(np.linalg.norm(qpos[-1, :2] - qpos[0, :2]))
+    rho = scipy.stats.spearmanr(warp_fitness.distance, c_distance).statistic
+    assert rho >= 0.9, (rho, warp_fitness.distance, c_distance)
+    assert not np.any(warp_fitness.failed)
+
+
+def test_warp_matches_c_before_contact(model, population):
+    qpos0 = model.key_qpos[0].copy()
+    qpos0[2] = 25.0  # 2 s of free fall, never touching the floor
+    phys = rollout.physics(SPEC, 1)
+    with jax.numpy_dtype_promotion("standard"):
+        start = phys.home.replace(qpos=jnp.asarray(qpos0, jnp.float32)[None])
+        home = jax.jit(jax.vmap(mjx.forward, in_axes=(None, 0)))(phys.model, start)
+    g = jax.tree.map(lambda x: x[3], population)
+    traj = rollout.trajectory(rollout.Physics(phys.model, home), g, jnp.int32(3), STEPS, SPEC)
+    assert not np.any(np.asarray(traj.sensors)[:, 8:])
+    qpos_c, *_ = c_episode(
+        model, None, np.zeros(15), 3, STEPS, 4, qpos0=qpos0, ctrl=np.asarray(traj.ctrl, float)
+    )
+    np.testing.assert_allclose(np.asarray(traj.qpos)[:, 7:], qpos_c[:, 7:], atol=1e-4)
+    assert np.ptp(qpos_c[:, 7:]) > 0.5
+
+
+def test_warp_failure_is_counted_and_contained(population, warp_fitness):
+    poisoned = population.omega.at[2, 0, 15:].set(jnp.nan)
+    fit = rollout.evaluate(population._replace(omega=poisoned), 3, steps=STEPS, impl="warp")
+    assert bool(fit.failed[2]) and int(fit.failed.sum()) == 1
+    assert float(fit.distance[2]) == 0.0
+    others = np.arange(N) != 2
+    np.testing.assert_allclose(fit.distance[others], warp_fitness.distance[others], rtol=1e-5)
+
+
+def test_warp_batches_equal_whole(population, warp_fitness):
+    # Warp simulates each world on its own: unlike MJX-JAX, batching does not change the numbers
+    batched = rollout.evaluate(population, 3, steps=STEPS, impl="warp", max_batch=6)
+    np.testing.assert_allclose(batched.distance, warp_fitness.distance, rtol=1e-5, atol=1e-8)
+
+
+def test_warp_study_runs_the_flat_population():
+    config = types.SimpleNamespace(
+        creature=SPEC,
+        evolution=types.SimpleNamespace(population=8, generations=2, steps=20, num_hidden=15),
+        study=types.SimpleNamespace(
+            seeds=(0, 1), architectures=("NNType0", "NNType3"), algorithms=("spann",)
+        ),
+        algorithms={},
+    )
+    s = study.make_study(config)
+    state, hist = s.advance(s.init(), 2)
+    assert hist.best_distance.shape == (2, 1, 2, 2)
+    assert not np.any(np.asarray(hist.failed))
+    # the stored objectives are the creatures' own: re-evaluate the final populations directly
+    pops = jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:]), state.alg.population)
+    arch = np.repeat(np.asarray(state.arch), 8)
+    direct = rollout.evaluate(pops, arch, steps=20, impl="warp")
+    np.testing.assert_allclose(
+        -np.asarray(state.alg.objectives[..., 0]).ravel(), direct.distance, rtol=1e-4, atol=1e-7
+    )
