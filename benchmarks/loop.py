@@ -111,7 +111,8 @@ def main(argv=None):
             f"{row['population']:>5}x{row['experiments']:<4} {row['batch']:>7} "
             f"{lp.get('seconds_per_generation', nan):>8.3f} "
             f"{lp.get('seconds_per_control_step', nan) * 1e3:>8.3f} "
-            f"{lp.get('env_steps_per_s', nan) / 1e6:>9.3f} {row.get('ratio_loop_evaluate', nan):>6.2f}"
+            f"{lp.get('env_steps_per_s', nan) / 1e6:>9.3f} "
+            f"{row.get('ratio_loop_evaluate', nan):>6.2f}"
             + (f"  {row['error'][:60]}" if "error" in row else "")
         )
     return result
