@@ -155,6 +155,7 @@ BAD_OVERRIDES = [
     ("study.architectures=[NNType4]", ["study.architectures", "NNType4", "NNType3"]),
     ("study.algorithms=[spam]", ["study.algorithms", "spam", "spann"]),
     ("run.chunk=0", ["run.chunk", ">= 1"]),
+    ("run.max_batch=0", ["run.max_batch", "null or >= 1"]),
     ("run.checkpoint_every=-1", ["run.checkpoint_every", ">= 0"]),
     ("run.video_width=100", ["run.video_width", "multiple of 16"]),
     ("run.name=a/b", ["run.name", "/"]),
