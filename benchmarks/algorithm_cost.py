@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
-from throughput import device_name, versions  # noqa: E402
+from throughput import header  # noqa: E402
 
 from evoloco import algorithms, genome  # noqa: E402
 
@@ -98,11 +98,7 @@ def main(argv=None):
         rows.append(row)
         print(json.dumps(row), flush=True)
     result = {
-        "benchmark": "algorithm_cost",
-        "command": " ".join([os.path.basename(sys.executable)] + sys.argv),
-        "device": device_name(),
-        "versions": versions(),
-        "date": time.strftime("%Y-%m-%d %H:%M:%S"),
+        **header("algorithm_cost"),
         "population": args.population,
         "genome_size": 28 * 23 + 15,
         "rows": rows,

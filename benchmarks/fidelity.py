@@ -12,7 +12,6 @@ import argparse
 import json
 import os
 import sys
-import time
 
 import jax
 import jax.numpy as jnp
@@ -22,7 +21,7 @@ import scipy.stats
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "tests"))
 from reference import c_episode  # noqa: E402
-from throughput import device_name, timed, versions  # noqa: E402
+from throughput import header, timed  # noqa: E402
 
 from evoloco import genome, rollout  # noqa: E402
 
@@ -82,11 +81,7 @@ def main(argv=None):
         rows.append(row)
         print(json.dumps(row), flush=True)
     result = {
-        "benchmark": "fidelity",
-        "command": " ".join([os.path.basename(sys.executable)] + sys.argv),
-        "device": device_name(),
-        "versions": versions(),
-        "date": time.strftime("%Y-%m-%d %H:%M:%S"),
+        **header("fidelity"),
         "controllers": n,
         "steps": args.steps,
         "reference": "plain MuJoCo in C, float64, Newton 100 iterations, tolerance 1e-10",

@@ -21,19 +21,28 @@ import types
 import jax
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
-from throughput import bench_evaluate, device_name, versions  # noqa: E402
+from throughput import bench_evaluate, header  # noqa: E402
 
 from evoloco import rollout, study  # noqa: E402
 
 
-def bench_loop(spec, population, experiments, steps, generations):
+def bench_loop(
+    spec,
+    population,
+    seeds,
+    steps,
+    generations,
+    architectures=("NNType3",),
+    algorithms=("spann",),
+):
+    """Time one study: init (compile + first evaluation), advance's compile, then generations."""
     config = types.SimpleNamespace(
         creature=spec,
         evolution=types.SimpleNamespace(
             population=population, generations=generations, steps=steps, num_hidden=15
         ),
         study=types.SimpleNamespace(
-            seeds=tuple(range(experiments)), architectures=("NNType3",), algorithms=("spann",)
+            seeds=tuple(seeds), architectures=architectures, algorithms=algorithms
         ),
         algorithms={},
     )
@@ -48,7 +57,7 @@ def bench_loop(spec, population, experiments, steps, generations):
     state, hist = jax.block_until_ready(s.advance(state, generations))
     run_s = time.perf_counter() - t0
     per_gen = run_s / generations
-    batch = population * experiments
+    batch = population * len(seeds) * len(architectures) * len(algorithms)
     return {
         "init_compile_and_run_s": init_s,
         "advance_compile_s": first_s - run_s,
@@ -56,6 +65,7 @@ def bench_loop(spec, population, experiments, steps, generations):
         "seconds_per_control_step": per_gen / steps,
         "env_steps_per_s": batch * steps / per_gen,
         "failed": int(hist.failed.sum()),
+        "best_distance_after": float(hist.best_distance[-1].mean()),
     }
 
 
@@ -74,11 +84,7 @@ def main(argv=None):
         options["iterations"] = args.iterations
     spec = rollout.spec_from_options(**options)
     result = {
-        "benchmark": "loop",
-        "command": " ".join([os.path.basename(sys.executable)] + sys.argv),
-        "device": device_name(),
-        "versions": versions(),
-        "date": time.strftime("%Y-%m-%d %H:%M:%S"),
+        **header("loop"),
         "impl": args.impl,
         "iterations": spec.iterations,
         "steps": args.steps,
@@ -89,7 +95,8 @@ def main(argv=None):
         batch = population * experiments
         row = {"population": population, "experiments": experiments, "batch": batch}
         try:
-            row["loop"] = bench_loop(spec, population, experiments, args.steps, args.generations)
+            seeds = range(experiments)
+            row["loop"] = bench_loop(spec, population, seeds, args.steps, args.generations)
             if not args.skip_evaluate:
                 ev = bench_evaluate(spec, batch, args.steps, jax.random.key(0), repeats=1)
                 row["evaluate"] = ev

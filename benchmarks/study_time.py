@@ -8,15 +8,14 @@ import argparse
 import json
 import os
 import sys
-import time
-import types
-
-import jax
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
-from throughput import device_name, versions  # noqa: E402
+from loop import bench_loop  # noqa: E402
+from throughput import header  # noqa: E402
 
 from evoloco import rollout, study  # noqa: E402
+
+ALGORITHMS = ("spann", "pde", "sde", "weighted_sum")
 
 
 def main(argv=None):
@@ -28,47 +27,25 @@ def main(argv=None):
     parser.add_argument("--seeds", type=int, default=10)
     parser.add_argument("--out", default=None)
     args = parser.parse_args(argv)
-    config = types.SimpleNamespace(
-        creature=rollout.spec_from_options(impl=args.impl),
-        evolution=types.SimpleNamespace(
-            population=args.population, generations=1000, steps=args.steps, num_hidden=15
-        ),
-        study=types.SimpleNamespace(
-            seeds=tuple(range(args.seeds)),
-            architectures=study.ARCHITECTURES,
-            algorithms=("spann", "pde", "sde", "weighted_sum"),
-        ),
-        algorithms={},
+    timing = bench_loop(
+        rollout.spec_from_options(impl=args.impl),
+        args.population,
+        range(args.seeds),
+        args.steps,
+        args.generations,
+        architectures=study.ARCHITECTURES,
+        algorithms=ALGORITHMS,
     )
-    s = study.make_study(config)
-    t0 = time.perf_counter()
-    state = jax.block_until_ready(s.init())
-    init_s = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    state, hist = jax.block_until_ready(s.advance(state, args.generations))
-    first_s = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    state, hist = jax.block_until_ready(s.advance(state, args.generations))
-    run_s = time.perf_counter() - t0
-    per_gen = run_s / args.generations
-    experiments = len(config.study.algorithms) * 4 * args.seeds
+    experiments = len(ALGORITHMS) * len(study.ARCHITECTURES) * args.seeds
     result = {
-        "benchmark": "study_time",
-        "command": " ".join([os.path.basename(sys.executable)] + sys.argv),
-        "device": device_name(),
-        "versions": versions(),
-        "date": time.strftime("%Y-%m-%d %H:%M:%S"),
+        **header("study_time"),
         "impl": args.impl,
         "experiments": experiments,
         "population": args.population,
         "steps": args.steps,
         "batch": experiments * args.population,
-        "init_compile_and_run_s": init_s,
-        "advance_compile_s": first_s - run_s,
-        "seconds_per_generation": per_gen,
-        "env_steps_per_s": experiments * args.population * args.steps / per_gen,
-        "extrapolated_1000_generations_s": per_gen * 1000,
-        "best_distance_after": float(hist.best_distance[-1].mean()),
+        **timing,
+        "extrapolated_1000_generations_s": timing["seconds_per_generation"] * 1000,
     }
     print(json.dumps(result, indent=1))
     if args.out:

@@ -57,6 +57,17 @@ def versions() -> dict:
     return out
 
 
+def header(benchmark: str) -> dict:
+    """What every result JSON starts with: benchmark, command, device, versions, date."""
+    return {
+        "benchmark": benchmark,
+        "command": " ".join([os.path.basename(sys.executable)] + sys.argv),
+        "device": device_name(),
+        "versions": versions(),
+        "date": time.strftime("%Y-%m-%d %H:%M:%S"),
+    }
+
+
 def timed(fn, *args, repeats=2):
     """(first call seconds incl. compile, best of `repeats` later calls)."""
     t0 = time.perf_counter()
@@ -175,11 +186,7 @@ def main(argv=None):
         options["iterations"] = args.iterations
     spec = rollout.spec_from_options(**options)
     result = {
-        "benchmark": "throughput",
-        "command": " ".join([os.path.basename(sys.executable)] + sys.argv),
-        "device": device_name(),
-        "versions": versions(),
-        "date": time.strftime("%Y-%m-%d %H:%M:%S"),
+        **header("throughput"),
         "spec": {
             k: getattr(spec, k)
             for k in (
@@ -221,8 +228,8 @@ def main(argv=None):
         with open(args.out, "w") as f:
             json.dump(result, f, indent=1)
     print(f"\n{result['device']}  impl={args.impl}  steps={args.steps}  (M env-steps/s)")
-    header = ("batch", "evaluate", "step same", "step diverse", "ratios", "B/indiv")
-    print("{:>8} {:>9} {:>9} {:>12} {:>11} {}".format(*header))
+    columns = ("batch", "evaluate", "step same", "step diverse", "ratios", "B/indiv")
+    print("{:>8} {:>9} {:>9} {:>12} {:>11} {}".format(*columns))
     nan = float("nan")
     for row in result["rows"]:
         ev, ms = row.get("evaluate", {}), row.get("mjx_step", {})

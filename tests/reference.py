@@ -60,3 +60,13 @@ def c_episode(model, omega, rho, arch, steps, substeps, qpos0=None, ctrl=None):
         ctrls.append(np.array(u))
     qpos = np.array(qpos)
     return qpos, np.array(ctrls), qpos[:, 2].min(), qpos[:, 2].max(), np.isfinite(qpos).all()
+
+
+def c_distances(model, population, arch, steps, substeps):
+    """Torso distance of every genome of `population` (leading axis N) in plain MuJoCo: (N,)."""
+    out = []
+    for k in range(population.rho.shape[0]):
+        omega = np.asarray(population.omega[k], np.float64)
+        qpos, *_ = c_episode(model, omega, np.asarray(population.rho[k]), arch, steps, substeps)
+        out.append(np.linalg.norm(qpos[-1, :2] - qpos[0, :2]))
+    return np.array(out)

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import scipy.stats
 from mujoco import mjx
-from reference import c_episode
+from reference import c_distances, c_episode
 
 from evoloco import creature, genome, rollout
 
@@ -98,11 +98,7 @@ def mjx_fitness(random_population):
 
 
 def test_mjx_distances_rank_like_c(model, random_population, mjx_fitness):
-    c_distance = []
-    for k in range(N):
-        omega = np.asarray(random_population.omega[k], np.float64)
-        qpos, *_ = c_episode(model, omega, np.asarray(random_population.rho[k]), 3, STEPS, 4)
-        c_distance.append(np.linalg.norm(qpos[-1, :2] - qpos[0, :2]))
+    c_distance = c_distances(model, random_population, 3, STEPS, SPEC.substeps)
     rho = scipy.stats.spearmanr(mjx_fitness.distance, c_distance).statistic
     assert rho >= 0.9, (rho, mjx_fitness.distance, c_distance)
 

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import scipy.stats
 from mujoco import mjx
-from reference import c_episode
+from reference import c_distances, c_episode
 
 from evoloco import creature, genome, rollout, study
 
@@ -38,11 +38,7 @@ def warp_fitness(population):
 
 
 def test_warp_distances_rank_like_c(model, population, warp_fitness):
-    c_distance = []
-    for k in range(N):
-        omega = np.asarray(population.omega[k], np.float64)
-        qpos, *_ = c_episode(model, omega, np.asarray(population.rho[k]), 3, STEPS, 4)
-        c_distance.append(np.linalg.norm(qpos[-1, :2] - qpos[0, :2]))
+    c_distance = c_distances(model, population, 3, STEPS, SPEC.substeps)
     rho = scipy.stats.spearmanr(warp_fitness.distance, c_distance).statistic
     assert rho >= 0.9, (rho, warp_fitness.distance, c_distance)
     assert not np.any(warp_fitness.failed)
