@@ -1,9 +1,8 @@
 # The study of thesis chapter 3 cut down for a 2-core CPU: all four algorithms x all four
 # architectures, as configs/thesis.yaml, with fewer seeds, generations, control steps and a
 # smaller population. Its report (comparisons.md, tables/*.csv) has every comparison table.
-# Sized, not yet measured, for about 15 minutes on an idle 2-core CPU: 64 experiments x 20 genomes
-# x 50 steps x 16 evaluations = 1.0M creature steps at ~1,600 steps/s
-# (benchmarks/results/loop_jax_cpu.json, batch 30) is ~11 minutes, plus compiling.
+# Measured on a 2-core Xeon (MJX-JAX, jax 0.10.2): 755.7 s of evolution, 14 min wall with compiling
+# and the report; that run's report is docs/thesis_small_report/.
 #
 #   evoloco study thesis_small
 creature: {}

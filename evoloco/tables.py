@@ -8,9 +8,11 @@ the two-tailed critical values at alpha 0.05 and 0.01 for df = N - 1.
 Per run (algorithm a, architecture t, seed s):
   best f1          final best distance (m).
   hidden units     f2 of the best-f1 controller of the final population (on the final front).
-  front size       distinct (f1, f2) points of the final non-dominated set.
+  front size       genomes on the final non-dominated set (clones, equal in f1 and f2, each count).
   distinct H       distinct hidden-unit counts on that set: controllers of different sizes that
-                   one run delivers at once.
+                   one run delivers at once. With two objectives these are also its distinct
+                   (f1, f2) points (two points of one front with equal f2 would dominate one
+                   another), so front size - distinct H counts the clones.
   evaluations      children evaluated until the run's best f1 first reached 90% of its own final
                    best f1, counting the initial population: N + sum over generations 1..g of
                    (N - survivors). Survivors are not evaluated again, so an algorithm that keeps
@@ -100,7 +102,7 @@ def evaluations_to_fraction(
 def front_metrics(
     front_distance: np.ndarray, front_hidden: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(hidden units of the best-f1 point, distinct points, distinct hidden counts) of fronts.
+    """(hidden units of the best-f1 point, members, distinct hidden counts) of fronts.
 
     Args:
       front_distance, front_hidden: (..., N), NaN off the non-dominated set.
@@ -119,7 +121,7 @@ def front_metrics(
             continue
         points = np.stack([f1[index][on], f2[index][on]], axis=1)
         best_hidden[index] = np.min(points[points[:, 0] == points[:, 0].max(), 1])
-        size[index] = len(np.unique(points, axis=0))
+        size[index] = len(points)
         distinct[index] = len(np.unique(points[:, 1]))
     return best_hidden, size, distinct
 
@@ -283,8 +285,9 @@ def f2_table(m: RunMetrics) -> Table:
         ("algorithm", "architecture", "hidden units of best", "front size", "distinct H"),
         rows,
         (
-            "Front size: distinct (f1, f2) points of the final non-dominated set; distinct H: "
-            "distinct hidden-unit counts among them (controllers of different sizes from one run).",
+            "Front size: genomes on the final non-dominated set; distinct H: distinct hidden-unit "
+            "counts among them (controllers of different sizes from one run; with two objectives "
+            "also the front's distinct (f1, f2) points, so the difference counts clones).",
         ),
     )
 

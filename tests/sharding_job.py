@@ -4,12 +4,14 @@
     python tests/sharding_job.py host OUT_DIR NAME  one process of a multi-host run (JAX_* vars)
 
 Warp, through runner.run: a reference run on 1 device ("one"); a run on 4 devices stopped at
-generation 2 and resumed on 1 ("four_then_1"). MJX-JAX: a study's generation 0 on 1 and on 4
-devices (objectives, shardings, the collectives of the compiled program).
+generation 2 ("four"), whose copies resume on 1 ("four_then_1") and on 2 ("four_then_2").
+MJX-JAX: a study's generation 0 on 1 and on 4 devices (objectives, shardings, the collectives of
+the compiled program).
 XLA_FLAGS (--xla_force_host_platform_device_count) and JAX_PLATFORMS come from the caller.
 """
 
 import json
+import shutil
 import sys
 import types
 from pathlib import Path
@@ -43,12 +45,14 @@ def tiny(out_dir: str, name: str, *more: str) -> config.Config:
 def warp_runs(out_dir: Path) -> None:
     runner.run(tiny(out_dir, "one", "run.devices=1"))
     try:
-        runner.run(tiny(out_dir, "four_then_1", "run.devices=4", "run.stop_after=2"))
+        runner.run(tiny(out_dir, "four", "run.devices=4", "run.stop_after=2"))
     except runner.Stopped:
         pass
-    path = out_dir / "four_then_1"
-    resumed = rundir.load_run_config(path, ["run.devices=1", "run.stop_after=null"])
-    runner.run(resumed, path, resume=True)
+    for count in (1, 2):
+        path = out_dir / f"four_then_{count}"
+        shutil.copytree(out_dir / "four", path)
+        resumed = rundir.load_run_config(path, [f"run.devices={count}", "run.stop_after=null"])
+        runner.run(resumed, path, resume=True)
 
 
 def jax_study() -> dict:

@@ -1,10 +1,10 @@
 """One study over several devices (evoloco.devices): 4 forced CPU host devices in a subprocess.
 
-MJX-Warp simulates every world alone (batch-invariant), so 4 devices and 1 must give
+MJX-Warp simulates every world alone (batch-invariant), so 4 devices, 2 and 1 must give
 bit-identical histories, checkpoints and best genomes, and a run checkpointed on 4 devices
-resumes on 1 to the same bits. MJX-JAX rounds its batched solver differently for another batch
-size, so 4 devices match 1 to float rounding only (atol 1e-5 m on f1). The two-process
-(multi-host) test is slow: `pytest -m multihost tests/test_sharding.py` runs it.
+resumes on 1 and on 2 to the same bits. MJX-JAX rounds its batched solver differently for
+another batch size, so 4 devices match 1 to float rounding only (atol 1e-5 m on f1). The
+two-process (multi-host) test is slow: `pytest -m multihost tests/test_sharding.py` runs it.
 """
 
 import json
@@ -60,14 +60,20 @@ def job(tmp_path_factory):
     return out, result.stderr, json.loads((out / "result.json").read_text())
 
 
-def test_warp_on_4_devices_is_bit_identical_to_1_and_resumes_on_1(job):
+def test_warp_on_4_devices_is_bit_identical_to_1_and_resumes_on_1_and_on_2(job):
     out, log, _ = job
     assert "evoloco: 1 device (cpu): cpu:0\n" in log
+    assert "evoloco: 2 devices (cpu): cpu:0 cpu:1\n" in log
     assert "evoloco: 4 devices (cpu): cpu:0 cpu:1 cpu:2 cpu:3\n" in log
     history = arrays(out / "one" / "history.npz")
     assert history["best_distance"].shape == (4, 1, 2, 3) and np.all(history["best_distance"] > 0)
-    # 42 creatures (11 per device, 2 of padding); stopped at 2 on 4 devices, 3-4 on 1
+    # 42 creatures (11 per device on 4, 2 of padding; 21 on 2); generations 1-2 on 4 devices,
+    # 3-4 on 1 or on 2
+    stopped = arrays(out / "four" / "checkpoint.npz")  # what the resumed runs start from
+    np.testing.assert_array_equal(stopped["history/generation"], [1, 2])
+    np.testing.assert_array_equal(stopped["history/best_distance"], history["best_distance"][:2])
     assert_same_files(out / "one", out / "four_then_1")
+    assert_same_files(out / "one", out / "four_then_2")
 
 
 def test_jax_on_4_devices_matches_1_to_rounding_and_comes_out_replicated(job):

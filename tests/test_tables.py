@@ -55,7 +55,7 @@ def test_front_metrics_brute_force():
     f2 = np.array([[4.0, 4.0, 2.0, 0.0, np.nan], [np.nan] * 5, [9.0, 3.0, 3.0, np.nan, 1.0]])
     hidden, size, distinct = tables.front_metrics(f1, f2)
     np.testing.assert_array_equal(hidden, [4.0, np.nan, 9.0])
-    np.testing.assert_array_equal(size, [3, 0, 3])  # duplicates count once
+    np.testing.assert_array_equal(size, [4, 0, 4])  # every genome on the front, clones too
     np.testing.assert_array_equal(distinct, [3, 0, 3])
 
 
