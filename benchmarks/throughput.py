@@ -56,11 +56,19 @@ def versions() -> dict:
     return out
 
 
+def command_line() -> str:
+    """How this process was started: `python -m benchmarks.NAME ARGS` for a benchmark module."""
+    script = sys.argv[0]
+    if script.endswith(".py"):
+        script = f"-m benchmarks.{os.path.basename(script)[:-3]}"
+    return " ".join(["python", script, *sys.argv[1:]])
+
+
 def header(benchmark: str) -> dict:
     """What every result JSON starts with: benchmark, command, device, versions, date."""
     return {
         "benchmark": benchmark,
-        "command": " ".join([os.path.basename(sys.executable)] + sys.argv),
+        "command": command_line(),
         "device": device_name(),
         "versions": versions(),
         "date": time.strftime("%Y-%m-%d %H:%M:%S"),
