@@ -36,7 +36,9 @@ def _stack(genomes):
 def _from_home(qpos):
     phys = rollout.physics(SPEC)
     with jax.numpy_dtype_promotion("standard"):  # MJX itself is not strict-promotion clean
-        home = mjx.forward(phys.model, phys.home.replace(qpos=jnp.asarray(qpos, jnp.float32)))
+        home = jax.jit(mjx.forward)(
+            phys.model, phys.home.replace(qpos=jnp.asarray(qpos, jnp.float32))
+        )
     return rollout.Physics(phys.model, home)
 
 
