@@ -1,8 +1,9 @@
 """The test suite executes every notebook here (nbmake) at its `ci` size. While a notebook runs,
 its kernel's environment has (unless already set):
   - EVOLOCO_NOTEBOOK_SIZE=ci, read by each notebook's parameter cell;
-  - one JAX compilation cache for the session's notebooks, so a program that several of them run
-    (quickstart's study is the population sweep's smallest) compiles once;
+  - one JAX compilation cache for the notebooks of one test process (an xdist worker), so a
+    program that several of them run (quickstart's study is the population sweep's smallest)
+    compiles once where they share a worker;
   - at the ci size, XLA's CPU backend at optimisation level 0: these programs run for seconds and
     compile for tens of seconds, and level 0 compiles faster.
 The refresh command of the README sets EVOLOCO_NOTEBOOK_SIZE=small (default XLA flags).
