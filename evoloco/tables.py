@@ -199,21 +199,30 @@ def _legend(sizes: set[int], x1: str, x2: str) -> tuple[str, ...]:
 # ----------------------------------------------------------------------------- tables
 
 
+def _against_baseline(
+    values: np.ndarray, groups: Sequence[str], members: Sequence[str], base: int, digits: int
+) -> tuple[list[tuple[str, ...]], set[int]]:
+    """Rows (group, member, mean ± sd, t, mark) testing every member against member `base`
+    within each group, and the sample sizes used. values: (groups, members, seeds)."""
+    rows, sizes = [], set()
+    for g, group in enumerate(groups):
+        for i, member in enumerate(members):
+            cell = _mean_sd(values[g, i], digits)
+            if i == base:
+                rows.append((group, member, cell, "—", ""))
+                continue
+            test = paired(values[g, base], values[g, i])
+            sizes.add(test.n)
+            rows.append((group, member, cell, test.text, test.mark))
+    return rows, sizes
+
+
 def architecture_table(m: RunMetrics, digits: int = 4) -> Table | None:
     """Every architecture against NNType0 within each algorithm, on best f1 (chapter 3.5.1)."""
     if BASELINE_ARCH not in m.architectures:
         return None
     b = m.architectures.index(BASELINE_ARCH)
-    rows, sizes = [], set()
-    for a, alg in enumerate(m.algorithms):
-        for t, arch in enumerate(m.architectures):
-            cell = _mean_sd(m.best_f1[a, t], digits)
-            if t == b:
-                rows.append((alg, arch, cell, "—", ""))
-                continue
-            test = paired(m.best_f1[a, b], m.best_f1[a, t])
-            sizes.add(test.n)
-            rows.append((alg, arch, cell, test.text, test.mark))
+    rows, sizes = _against_baseline(m.best_f1, m.algorithms, m.architectures, b, digits)
     return Table(
         "f1_architectures",
         f"Best f1 (m): each architecture against {BASELINE_ARCH}, per algorithm",
@@ -227,16 +236,8 @@ def _against_main(m: RunMetrics, values: np.ndarray, what: str, name: str, digit
     if MAIN_ALGORITHM not in m.algorithms or len(m.algorithms) < 2:
         return None
     s = m.algorithms.index(MAIN_ALGORITHM)
-    rows, sizes = [], set()
-    for t, arch in enumerate(m.architectures):
-        for a, alg in enumerate(m.algorithms):
-            cell = _mean_sd(values[a, t], digits)
-            if a == s:
-                rows.append((arch, alg, cell, "—", ""))
-                continue
-            test = paired(values[s, t], values[a, t])
-            sizes.add(test.n)
-            rows.append((arch, alg, cell, test.text, test.mark))
+    by_architecture = np.swapaxes(values, 0, 1)  # (T, A, S)
+    rows, sizes = _against_baseline(by_architecture, m.architectures, m.algorithms, s, digits)
     return Table(
         name,
         f"{what}: SPANN against each comparison algorithm, per architecture",
