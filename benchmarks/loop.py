@@ -22,6 +22,29 @@ from benchmarks.throughput import bench_evaluate, header
 from evoloco import rollout, study
 
 
+def study_config(
+    spec,
+    population,
+    seeds,
+    steps,
+    generations,
+    architectures=("NNType3",),
+    algorithms=("spann",),
+    num_hidden=15,
+):
+    """The parts of an evoloco Config that `study.make_study` reads, for a benchmark's study."""
+    return types.SimpleNamespace(
+        creature=spec,
+        evolution=types.SimpleNamespace(
+            population=population, generations=generations, steps=steps, num_hidden=num_hidden
+        ),
+        study=types.SimpleNamespace(
+            seeds=tuple(seeds), architectures=tuple(architectures), algorithms=tuple(algorithms)
+        ),
+        algorithms={},
+    )
+
+
 def bench_loop(
     spec,
     population,
@@ -32,16 +55,7 @@ def bench_loop(
     algorithms=("spann",),
 ):
     """Time one study: init (compile + first evaluation), advance's compile, then generations."""
-    config = types.SimpleNamespace(
-        creature=spec,
-        evolution=types.SimpleNamespace(
-            population=population, generations=generations, steps=steps, num_hidden=15
-        ),
-        study=types.SimpleNamespace(
-            seeds=tuple(seeds), architectures=architectures, algorithms=algorithms
-        ),
-        algorithms={},
-    )
+    config = study_config(spec, population, seeds, steps, generations, architectures, algorithms)
     s = study.make_study(config)
     t0 = time.perf_counter()
     state = jax.block_until_ready(s.init())

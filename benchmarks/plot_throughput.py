@@ -1,6 +1,6 @@
 """Plot env-steps/s against batch from committed throughput results.
 
-  python -m benchmarks.plot_throughput.py benchmarks/results/throughput_jax_h100.json \
+  python -m benchmarks.plot_throughput benchmarks/results/throughput_jax_h100.json \
       --out benchmarks/results/throughput_h100.png
 """
 

@@ -9,9 +9,9 @@ For each row, the communication of one generation: the collectives that XLA put 
 program that evaluates one generation (`study.init`, whose only sharded part is the same flat
 evaluation as a generation's), with the bytes of their results.
 
-On a CPU, --host-devices N splits the host into N XLA devices (they share its cores, so the CPU
-numbers show the overhead of sharding, not a speed-up):
-  python -m benchmarks.scaling --host-devices 4 --devices 1,4 --strong 16x16 --weak 16x4 \\
+On a CPU, --host-devices N splits the host into N XLA devices. They share its cores, but one XLA
+CPU device runs a study on about one core, so more devices do speed it up (NOTES.md):
+  python -m benchmarks.scaling --host-devices 4 --devices 1,2,4 --strong 16x16 --weak 16x4 \\
       --steps 10 --out benchmarks/results/scaling_cpu.json
 (the JSON is rewritten after every row, so a run cut short keeps the rows it measured)
 On a machine with 8 GPUs (the defaults):
@@ -22,7 +22,6 @@ import argparse
 import json
 import os
 import time
-import types
 
 
 def parse_args(argv=None):
@@ -47,22 +46,14 @@ if ARGS.host_devices:  # must come before JAX starts
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
+from benchmarks.loop import study_config  # noqa: E402
 from benchmarks.throughput import header  # noqa: E402
 from evoloco import devices, rollout, study  # noqa: E402
 
 
 def bench(spec, population, experiments, on, steps, generations, max_batch):
     """Seconds per generation of one study on the devices `on`, and its communication."""
-    config = types.SimpleNamespace(
-        creature=spec,
-        evolution=types.SimpleNamespace(
-            population=population, generations=generations, steps=steps, num_hidden=15
-        ),
-        study=types.SimpleNamespace(
-            seeds=tuple(range(experiments)), architectures=("NNType3",), algorithms=("spann",)
-        ),
-        algorithms={},
-    )
+    config = study_config(spec, population, range(experiments), steps, generations)
     s = study.make_study(config, max_batch=max_batch, on=on)
     t0 = time.perf_counter()
     compiled = s.init.lower().compile()

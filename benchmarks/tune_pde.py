@@ -14,12 +14,12 @@ import argparse
 import itertools
 import json
 import time
-import types
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from benchmarks.loop import study_config
 from benchmarks.throughput import header
 from evoloco import creature, study
 
@@ -37,20 +37,15 @@ def main(argv=None):
     parser.add_argument("--out", default=None)
     args = parser.parse_args(argv)
     grid = list(itertools.product(args.crossover, args.mutation))
-    config = types.SimpleNamespace(
-        creature=creature.QuadrupedSpec(),
-        evolution=types.SimpleNamespace(
-            population=args.population,
-            generations=args.generations,
-            steps=args.steps,
-            num_hidden=args.num_hidden,
-        ),
-        study=types.SimpleNamespace(
-            seeds=tuple(range(args.seeds)) * len(grid),  # lane (grid point, seed), seed-minor
-            architectures=tuple(args.architectures),
-            algorithms=("pde",),
-        ),
-        algorithms={},
+    config = study_config(
+        creature.QuadrupedSpec(),
+        args.population,
+        tuple(range(args.seeds)) * len(grid),  # lane (grid point, seed), seed-minor
+        args.steps,
+        args.generations,
+        args.architectures,
+        ("pde",),
+        args.num_hidden,
     )
     num_t, num_s = len(args.architectures), args.seeds
     lane_rates = np.tile(np.repeat(np.asarray(grid, np.float32), num_s, axis=0), (num_t, 1))
