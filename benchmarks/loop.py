@@ -45,17 +45,10 @@ def study_config(
     )
 
 
-def bench_loop(
-    spec,
-    population,
-    seeds,
-    steps,
-    generations,
-    architectures=("NNType3",),
-    algorithms=("spann",),
-):
-    """Time one study: init (compile + first evaluation), advance's compile, then generations."""
-    config = study_config(spec, population, seeds, steps, generations, architectures, algorithms)
+def bench_loop(config):
+    """Time one study (a `study_config`): init (compile + first evaluation), advance's compile,
+    then generations."""
+    steps, generations = config.evolution.steps, config.evolution.generations
     s = study.make_study(config)
     t0 = time.perf_counter()
     state = jax.block_until_ready(s.init())
@@ -67,7 +60,9 @@ def bench_loop(
     state, hist = jax.block_until_ready(s.advance(state, generations))
     run_s = time.perf_counter() - t0
     per_gen = run_s / generations
-    batch = population * len(seeds) * len(architectures) * len(algorithms)
+    plan = config.study
+    batch = config.evolution.population * len(plan.seeds)
+    batch *= len(plan.architectures) * len(plan.algorithms)
     return {
         "init_compile_and_run_s": init_s,
         "advance_compile_s": first_s - run_s,
@@ -106,7 +101,8 @@ def main(argv=None):
         row = {"population": population, "experiments": experiments, "batch": batch}
         try:
             seeds = range(experiments)
-            row["loop"] = bench_loop(spec, population, seeds, args.steps, args.generations)
+            config = study_config(spec, population, seeds, args.steps, args.generations)
+            row["loop"] = bench_loop(config)
             if not args.skip_evaluate:
                 ev = bench_evaluate(spec, batch, args.steps, jax.random.key(0), repeats=1)
                 row["evaluate"] = ev

@@ -7,7 +7,7 @@ population 30, 500 steps; compile time separately; per-generation time extrapola
 import argparse
 import json
 
-from benchmarks.loop import bench_loop
+from benchmarks.loop import bench_loop, study_config
 from benchmarks.throughput import header
 from evoloco import rollout, study
 
@@ -23,7 +23,7 @@ def main(argv=None):
     parser.add_argument("--seeds", type=int, default=10)
     parser.add_argument("--out", default=None)
     args = parser.parse_args(argv)
-    timing = bench_loop(
+    config = study_config(
         rollout.spec_from_options(impl=args.impl),
         args.population,
         range(args.seeds),
@@ -32,6 +32,7 @@ def main(argv=None):
         architectures=study.ARCHITECTURES,
         algorithms=ALGORITHMS,
     )
+    timing = bench_loop(config)
     experiments = len(ALGORITHMS) * len(study.ARCHITECTURES) * args.seeds
     result = {
         **header("study_time"),
