@@ -2,7 +2,7 @@
 # architectures, as configs/thesis.yaml, with fewer seeds, generations, control steps and a
 # smaller population. Its report (comparisons.md, tables/*.csv) has every comparison table.
 # Measured on a 2-core Xeon (MJX-JAX, jax 0.10.2): 755.7 s of evolution, 14 min wall with compiling
-# and the report; that run's report is docs/thesis_small_report/.
+# and the report (benchmarks/results/thesis_small_cpu.json); its report: docs/thesis_small_report/.
 #
 #   evoloco study thesis_small
 creature: {}
