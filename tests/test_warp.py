@@ -76,6 +76,19 @@ def test_warp_batches_equal_whole(population, warp_fitness):
     np.testing.assert_allclose(batched.distance, warp_fitness.distance, rtol=1e-5, atol=1e-8)
 
 
+def test_warp_distance_is_the_same_at_every_batch_position(population, warp_fitness):
+    # a batch of the same size (the same program) holding 4 of the genomes 4 times each, at
+    # scattered positions: MJX-Warp promises one value per genome wherever it sits (bit for bit),
+    # and that value is the one the genome got at its own position in the first batch
+    picks = np.random.default_rng(0).permutation(np.repeat(np.array([0, 5, 9, 14]), N // 4))
+    shuffled = jax.tree.map(lambda x: x[picks], population)
+    fit = rollout.evaluate(shuffled, 3, steps=STEPS, impl="warp")
+    got = np.asarray(fit.distance)
+    want = np.asarray(warp_fitness.distance)[picks]
+    assert np.array_equal(got, want), np.stack([picks, got, want])
+    assert len(np.unique(got)) == 4
+
+
 def test_warp_study_runs_the_flat_population():
     config = types.SimpleNamespace(
         creature=SPEC,
