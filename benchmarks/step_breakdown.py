@@ -180,8 +180,11 @@ def main(argv=None):
     parser.add_argument("--repeats", type=int, default=400, help="graph replays (physics steps)")
     parser.add_argument("--groups", default="2,4,8", help="stream groups at the largest batch")
     parser.add_argument("--skip-mjx", action="store_true")
+    parser.add_argument("--deterministic", action="store_true", help="Warp's RUN_TO_RUN mode")
     parser.add_argument("--out", default=None)
     args = parser.parse_args(argv)
+    if args.deterministic:
+        wp.config.deterministic = wp.DeterministicMode.RUN_TO_RUN
     wp.init()
     cuda = wp.get_device().is_cuda
     result = {**header("step_breakdown"), "deterministic": str(wp.config.deterministic)}
