@@ -148,13 +148,18 @@ def main(argv=None):
     parser.add_argument("--stage-worlds", type=int, default=64)
     parser.add_argument("--stage-steps", type=int, default=100)
     parser.add_argument("--deterministic", action="store_true")
+    parser.add_argument(
+        "--max-records", type=int, default=64, help="wp.config.deterministic_max_records"
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default=None)
     args = parser.parse_args(argv)
     if args.deterministic:
         wp.config.deterministic = wp.DeterministicMode.RUN_TO_RUN
+        wp.config.deterministic_max_records = args.max_records
     wp.init()
     result = {**header("batch_spread"), "deterministic": str(wp.config.deterministic)}
+    result["deterministic_max_records"] = wp.config.deterministic_max_records
 
     def save():
         if args.out:

@@ -181,13 +181,18 @@ def main(argv=None):
     parser.add_argument("--groups", default="2,4,8", help="stream groups at the largest batch")
     parser.add_argument("--skip-mjx", action="store_true")
     parser.add_argument("--deterministic", action="store_true", help="Warp's RUN_TO_RUN mode")
+    parser.add_argument(
+        "--max-records", type=int, default=64, help="wp.config.deterministic_max_records"
+    )
     parser.add_argument("--out", default=None)
     args = parser.parse_args(argv)
     if args.deterministic:
         wp.config.deterministic = wp.DeterministicMode.RUN_TO_RUN
+        wp.config.deterministic_max_records = args.max_records
     wp.init()
     cuda = wp.get_device().is_cuda
     result = {**header("step_breakdown"), "deterministic": str(wp.config.deterministic)}
+    result["deterministic_max_records"] = wp.config.deterministic_max_records
     result.update(floor=[], batches={})
 
     def save():
