@@ -34,6 +34,7 @@ VARIANTS = {
     "jax": ({"impl": "jax"}, {}, {}),
     "jax_it4": ({"impl": "jax", "iterations": 4}, {}, {}),
     "warp": ({"impl": "warp"}, {}, {}),
+    "warp_fused": ({"impl": "warp"}, {"fused": True}, {}),
     "warp_graph_jax": ({"impl": "warp"}, {"graph_mode": "JAX"}, {}),
     "warp_no_conditional": ({"impl": "warp"}, {}, {"graph_conditional": False}),
     "warp_it4": ({"impl": "warp", "iterations": 4}, {}, {}),
@@ -48,6 +49,7 @@ VARIANTS = {
 def make_physics(spec, batch, put_kw, warp_opt):
     """rollout.Physics with extra put_model keywords and Warp option overrides."""
     put_kw = dict(put_kw)
+    put_kw.pop("fused", None)
     m = rollout.mj_model(spec)
     if put_kw.pop("disable_sensors", False):  # the bound on computing sensors only when read
         m = copy.deepcopy(m)
@@ -64,9 +66,9 @@ def make_physics(spec, batch, put_kw, warp_opt):
     return rollout.Physics(model, home)
 
 
-def bench_plain(phys, spec, batch, steps):
+def bench_plain(phys, spec, batch, steps, fused=False):
     """Vmapped mjx.step with a random constant command per world: seconds per control step."""
-    out = bench_mjx_step(spec, batch, steps, diverse=True, phys=phys, repeats=3)
+    out = bench_mjx_step(spec, batch, steps, diverse=True, phys=phys, repeats=3, fused=fused)
     out["control_ms"] = out["run_s"] / steps * 1e3
     out["step_ms"] = out["run_s"] / (steps * spec.substeps) * 1e3
     return out
@@ -101,7 +103,9 @@ def main(argv=None):
             t0 = time.perf_counter()
             try:
                 phys = make_physics(spec, batch, put_kw, warp_opt)
-                row["plain"] = bench_plain(phys, spec, batch, args.steps)
+                row["plain"] = bench_plain(
+                    phys, spec, batch, args.steps, put_kw.get("fused", False)
+                )
                 if not put_kw and not warp_opt and len(options) == 1:
                     ev = bench_evaluate(spec, batch, args.steps, jax.random.key(0))
                     ev["control_ms"] = ev["run_s"] / args.steps * 1e3

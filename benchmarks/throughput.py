@@ -113,10 +113,11 @@ def bench_evaluate(spec, batch, steps, key, repeats=2):
     }
 
 
-def bench_mjx_step(spec, batch, steps, diverse=False, phys=None, repeats=2):
+def bench_mjx_step(spec, batch, steps, diverse=False, phys=None, repeats=2, fused=False):
     """Plain mjx.step with constant commands: the same 1 rad/s for every world, or (`diverse`) a
     random constant command per world, so that worlds differ as they do under evaluate. `phys`:
-    another rollout.Physics of the spec (default `rollout.physics`)."""
+    another rollout.Physics of the spec (default `rollout.physics`). `fused` (impl warp): a
+    control step's substeps in one foreign call (`rollout.warp_steps`), as evaluate steps them."""
     if phys is None:
         phys = rollout.physics(spec, batch if spec.impl == "warp" else None)
     if spec.impl == "warp":
@@ -129,10 +130,13 @@ def bench_mjx_step(spec, batch, steps, diverse=False, phys=None, repeats=2):
         ctrl = jnp.full((batch, 8), 1.0, jnp.float32)
     data = data.replace(ctrl=ctrl)
     step = jax.vmap(mjx.step, in_axes=(None, 0))
+    substeps = jax.vmap(rollout.warp_steps(spec.substeps), in_axes=(None, 0)) if fused else None
 
     @jax.jit
     def run(model, d):
         def control(d, _):
+            if fused:
+                return substeps(model, d), None
             return jax.lax.fori_loop(0, spec.substeps, lambda _, x: step(model, x), d), None
 
         with jax.numpy_dtype_promotion("standard"):

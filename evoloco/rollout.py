@@ -19,6 +19,7 @@ import importlib.util
 import io
 import os
 import sys
+import types
 from typing import NamedTuple
 
 import jax
@@ -153,6 +154,43 @@ def home_state(
     return jax.jit(home_world)(0)
 
 
+@functools.lru_cache(maxsize=8)
+def warp_steps(substeps: int):
+    """`step(model, data)`: `substeps` physics steps of MJX's Warp implementation in one call.
+
+    MJX wraps each MuJoCo Warp step in one foreign call (one CUDA graph on a GPU); this is MJX's
+    own generated step (mujoco.mjx.warp.forward, mujoco-mjx 3.17) with MuJoCo Warp's step
+    repeated inside it: the same kernels in the same order as `substeps` calls of mjx.step (so the
+    same numbers), in one foreign call and one graph. Batched under jax.vmap like mjx.step.
+    """
+    forward = importlib.import_module("mujoco.mjx.warp.forward")
+    ffi = importlib.import_module("mujoco.mjx.warp.ffi")
+    one_step = forward.mjwarp.step
+
+    def repeated(m, d):
+        for _ in range(substeps):
+            one_step(m, d)
+
+    names = dict(vars(forward), mjwarp=types.SimpleNamespace(step=repeated))
+    shim = forward._step_shim.__wrapped__
+    shim = types.FunctionType(shim.__code__, names, f"_step_x{substeps}_shim")
+    shim.__annotations__ = forward._step_shim.__wrapped__.__annotations__
+    names["_step_shim"] = ffi.format_args_for_warp(shim)
+    impl = types.FunctionType(forward._step_jax_impl.__code__, names)
+
+    @jax.custom_batching.custom_vmap
+    @ffi.marshal_jax_warp_callable
+    def step(m, d):
+        return impl(m, d)
+
+    @step.def_vmap
+    @ffi.marshal_custom_vmap
+    def step_vmap(axis_size, is_batched, m, d):
+        return step(m, d), is_batched[1]
+
+    return step
+
+
 def sense(d: mjx.Data, qpos_index: np.ndarray) -> jax.Array:
     """The 12 controller inputs of one world: joint angles x1..x8, binary touch x9..x12."""
     touch = (d.sensordata[8:NUM_SENSORS] > 0).astype(jnp.float32)
@@ -181,12 +219,18 @@ def _episode(
         with _mjx_promotion():
             return mjx.step(model, d), None
 
+    def advance(d):
+        if d.impl == mjx.Impl.WARP:  # the substeps in one foreign call: `warp_steps`
+            with _mjx_promotion():
+                return warp_steps(substeps)(model, d)
+        return jax.lax.scan(physics_step, d, None, length=substeps)[0]
+
     def control_step(carry, _):
         d, context, failed = carry
         x = sense(d, qpos_index)
         y, context = controllers.forward(g, arch, x, context)
         target = controllers.motor_targets(y, max_speed)
-        d_next, _ = jax.lax.scan(physics_step, d.replace(ctrl=target), None, length=substeps)
+        d_next = advance(d.replace(ctrl=target))
         # a non-finite command fails the world too: Warp's clamps turn NaN into a bound
         failed = failed | ~_finite(d_next) | ~jnp.isfinite(target).all()
         d_next = d_next.replace(

@@ -89,6 +89,31 @@ def test_warp_distance_is_the_same_at_every_batch_position(population, warp_fitn
     assert len(np.unique(got)) == 4
 
 
+def test_warp_substeps_in_one_call_are_the_substeps_one_by_one():
+    # rollout.warp_steps runs a control step's substeps in one foreign call (one CUDA graph on a
+    # GPU): the same kernels in the same order as mjx.step called substeps times, bit for bit
+    phys = rollout.physics(SPEC, 4)
+    ctrl = jax.random.uniform(jax.random.key(2), (4, 8), minval=-5.0, maxval=5.0)
+    start = phys.home.replace(ctrl=ctrl)
+    one = jax.vmap(mjx.step, in_axes=(None, 0))
+    fused = jax.vmap(rollout.warp_steps(SPEC.substeps), in_axes=(None, 0))
+
+    @jax.jit
+    def run(model, d):
+        with jax.numpy_dtype_promotion("standard"):
+            by_one, together = d, d
+            for _ in range(10):
+                for _ in range(SPEC.substeps):
+                    by_one = one(model, by_one)
+                together = fused(model, together)
+        return by_one, together
+
+    by_one, together = run(phys.model, start)
+    assert np.ptp(np.asarray(by_one.qpos[:, 7:])) > 0.1  # the legs moved
+    for name in ("qpos", "qvel", "sensordata", "act"):
+        assert np.array_equal(getattr(by_one, name), getattr(together, name)), name
+
+
 def test_warp_study_runs_the_flat_population():
     config = types.SimpleNamespace(
         creature=SPEC,
