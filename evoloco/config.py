@@ -94,6 +94,11 @@ class EvolutionConfig(BaseModel):
     """control steps per evaluation"""
     num_hidden: int = Field(15, ge=1, lt=INT32)
     """H, the maximum number of hidden units"""
+    evaluations: int = Field(1, ge=1, le=64)
+    """evaluations of every genome a generation, each at another position of the generation's
+    batch; selection sees their `aggregate` (1: the thesis's single evaluation)"""
+    aggregate: Literal["mean", "min"] = "mean"
+    """how the evaluations of one genome make its f1: their mean, or the worst"""
 
 
 class StudyConfig(BaseModel):

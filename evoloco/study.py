@@ -66,6 +66,14 @@ def objectives_of(fit: rollout.Fitness) -> jax.Array:
     return jnp.stack([-fit.distance, fit.hidden], axis=-1)
 
 
+def repeated_positions(size: int, evaluations: int) -> np.ndarray:
+    """(evaluations, size) int: the genome at each position of copy k of a flat batch of `size`
+    genomes, copy k rotated by k * size // evaluations places, so that each genome's copies sit
+    at `evaluations` different positions (for size >= evaluations) of the batch of all copies."""
+    shifts = np.arange(evaluations) * size // evaluations
+    return (np.arange(size)[None, :] - shifts[:, None]) % size
+
+
 def _seed_key(seed: jax.Array) -> jax.Array:
     return jax.random.key(seed)
 
@@ -101,14 +109,28 @@ def make_study(
     if max_batch is None:
         max_batch = rollout.default_max_batch()
     mesh = devices.make_mesh(devices.select() if on is None else on)
-    batch = rollout.batch_size(devices.shard_size(num_e * n, mesh.size), max_batch)
+    evaluations = getattr(evo, "evaluations", 1)
+    batch = rollout.batch_size(devices.shard_size(evaluations * num_e * n, mesh.size), max_batch)
     phys = rollout.physics(spec, batch if spec.impl == "warp" else None)
+    positions = repeated_positions(num_e * n, evaluations)
+    aggregate = {"mean": jnp.mean, "min": jnp.min}[getattr(evo, "aggregate", "mean")]
 
     def evaluate(populations: Genome, arch: jax.Array):
         """Populations (E, N, ...), arch (E,) -> objectives (E, N, 2), failed (E, N)."""
         flat = jax.tree.map(lambda x: x.reshape((num_e * n,) + x.shape[2:]), populations)
         arch = jnp.repeat(arch, n)
+        if evaluations > 1:  # every genome `evaluations` times, each copy at another position
+            flat, arch = jax.tree.map(lambda x: x[positions.ravel()], (flat, arch))
         fit = devices.evaluate_flat(phys, flat, arch, evo.steps, spec, batch, mesh)
+        if evaluations > 1:
+            back = np.argsort(positions, axis=1)  # copy k of genome i sits at positions[k, back]
+            per = fit.distance.reshape(positions.shape)[np.arange(evaluations)[:, None], back]
+            failed = fit.failed.reshape(positions.shape)[np.arange(evaluations)[:, None], back]
+            fit = rollout.Fitness(
+                jnp.where(failed.any(0), 0.0, aggregate(per, axis=0)),
+                fit.hidden[: num_e * n],
+                failed.any(0),
+            )
         fit = jax.tree.map(lambda x: x.reshape((num_e, n) + x.shape[1:]), fit)
         return objectives_of(fit), fit.failed
 

@@ -7,7 +7,7 @@ import jax
 import numpy as np
 import pytest
 
-from evoloco import creature, study
+from evoloco import creature, rollout, study
 
 ALGS = ("spann", "pde", "sde", "weighted_sum")
 
@@ -93,3 +93,47 @@ def test_best_genomes(tiny):
     genomes, distance = study.best_genomes(state)
     assert genomes.omega.shape == (4, 2, 2, 28, 23)
     np.testing.assert_allclose(distance, hist.best_distance[-1])
+
+
+def test_repeated_positions_put_every_genome_at_distinct_places():
+    for size, k in ((4, 3), (30, 2), (160, 5), (7, 7)):
+        pos = study.repeated_positions(size, k)
+        assert pos.shape == (k, size)
+        for row in pos:  # each copy holds every genome once
+            assert sorted(row) == list(range(size))
+        flat = pos.ravel()
+        for g in range(size):
+            where = np.flatnonzero(flat == g) % size  # positions within their copy
+            assert len(set(where)) == k
+
+
+@pytest.mark.parametrize("aggregate", ["mean"])  # "min" is the same code with jnp.min
+def test_repeated_evaluations_aggregate_the_copies(aggregate):
+    # each genome evaluated 3 times at 3 positions of a batch of 12: the study's f1 is the mean (or
+    # the worst) of the 3 distances the same batch gives, built and reduced here by hand
+    n, k, steps = 4, 3, 10
+    config = types.SimpleNamespace(
+        creature=creature.QuadrupedSpec(impl="jax"),
+        evolution=types.SimpleNamespace(
+            population=n,
+            generations=1,
+            steps=steps,
+            num_hidden=15,
+            evaluations=k,
+            aggregate=aggregate,
+        ),
+        study=types.SimpleNamespace(seeds=(3,), architectures=("NNType2",), algorithms=("spann",)),
+        algorithms={},
+    )
+    state0 = study.make_study(config).init()
+    population = jax.tree.map(lambda x: x[0], study.populations(state0))
+    genome_at = [(p - c * n // k) % n for c in range(k) for p in range(n)]
+    batch = jax.tree.map(lambda x: x[np.array(genome_at)], population)
+    distance = np.asarray(rollout.evaluate(batch, 2, steps=steps).distance)
+    per_genome = np.zeros((k, n))
+    for i, g in enumerate(genome_at):
+        per_genome[i // n, g] = distance[i]
+    assert np.ptp(per_genome.mean(0)) > 0  # genomes differ: the pairing can fail
+    want = per_genome.mean(0) if aggregate == "mean" else per_genome.min(0)
+    got = -np.asarray(study.objectives(state0))[0, :, 0]
+    np.testing.assert_allclose(got, want, rtol=1e-5)
