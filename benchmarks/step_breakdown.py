@@ -182,10 +182,14 @@ def main(argv=None):
     parser.add_argument("--skip-mjx", action="store_true")
     parser.add_argument("--deterministic", action="store_true", help="Warp's RUN_TO_RUN mode")
     parser.add_argument(
+        "--no-grid-stride", action="store_true", help="wp.config.default_grid_stride = False"
+    )
+    parser.add_argument(
         "--max-records", type=int, default=64, help="wp.config.deterministic_max_records"
     )
     parser.add_argument("--out", default=None)
     args = parser.parse_args(argv)
+    wp.config.default_grid_stride = not args.no_grid_stride
     if args.deterministic:
         wp.config.deterministic = wp.DeterministicMode.RUN_TO_RUN
         wp.config.deterministic_max_records = args.max_records
@@ -193,6 +197,7 @@ def main(argv=None):
     cuda = wp.get_device().is_cuda
     result = {**header("step_breakdown"), "deterministic": str(wp.config.deterministic)}
     result["deterministic_max_records"] = wp.config.deterministic_max_records
+    result["grid_stride"] = wp.config.default_grid_stride
     result.update(floor=[], batches={})
 
     def save():
