@@ -1,4 +1,4 @@
-"""Paired t-tests of thesis section 3.5.1 (SPEC section 5) and the t-test table.
+"""Paired t-tests of thesis section 3.5.1 (equation 3.3) and the t-test table.
 
 The t-statistic is equation 3.3, the direct difference method, with D = X1 - X2 paired over the
 N repeats (the same seeds in both groups) and df = N - 1:
@@ -53,6 +53,15 @@ def paired_ttest(x1, x2, axis: int = -1):
 def critical_value(n: int, alpha: float = 0.05) -> float:
     """Two-tailed critical |t| for N paired repeats (df = N - 1): 2.262 at N = 10, alpha 0.05."""
     return float(scipy.stats.t.ppf(1.0 - alpha / 2.0, n - 1))
+
+
+def p_value(t: float, n: int) -> float:
+    """Two-tailed p of t for N paired repeats, from scipy's t distribution at df = N - 1
+    (nan for a nan t or N < 2; 0 for an infinite t)."""
+    t = float(t)
+    if n < 2 or np.isnan(t):
+        return float("nan")
+    return float(2.0 * scipy.stats.t.sf(abs(t), n - 1))
 
 
 def significance(t: float, n: int) -> str:

@@ -21,8 +21,13 @@ Per run (algorithm a, architecture t, seed s):
 
 Tables (`comparison_tables`): architectures against NNType0 per algorithm (the chapter's own
 test, section 3.5.1); SPANN against each comparison algorithm per architecture on best f1; the
-f2 side (mean +- sd); the cost side with SPANN against each comparison algorithm.
-`known_results` states for the run at hand whether the related papers' findings hold.
+f2 side (mean +- sd); the cost side with SPANN against each comparison algorithm (every other
+algorithm of the study, evosax strategies included). `known_results` states for the run at hand
+whether the related papers' findings hold.
+
+Each table has a Markdown form ("mean ± sd", bracketed |t|, marks) and a CSV form of numbers: the
+labels, then n, mean, sd (of the row's own non-NaN values), t (signed, D = X1 - X2), df and the
+two-tailed p of scipy's t distribution at that df (NaN for the baseline row, which is not tested).
 """
 
 import csv
@@ -40,13 +45,16 @@ COST_FRACTION = 0.9
 
 
 class Table(NamedTuple):
-    """One table: a file stem, a title, the header, rows of cells, notes under it."""
+    """One table: a file stem, a title, the Markdown header and rows (text cells, "mean ± sd"),
+    notes under it, and the same rows as numbers for the CSV (`data_columns`, `data`)."""
 
     name: str
     title: str
     columns: tuple[str, ...]
     rows: tuple[tuple[str, ...], ...]
     notes: tuple[str, ...] = ()
+    data_columns: tuple[str, ...] = ()
+    data: tuple[tuple[str | int | float, ...], ...] = ()
 
     def markdown(self) -> str:
         lines = [f"### {self.title}", "", "| " + " | ".join(self.columns) + " |"]
@@ -57,10 +65,11 @@ class Table(NamedTuple):
         return "\n".join(lines) + "\n"
 
     def csv(self) -> str:
+        """The numeric rows: labels as text, every other cell a number ("nan" where none)."""
         out = io.StringIO()
         writer = csv.writer(out, lineterminator="\n")
-        writer.writerow(self.columns)
-        writer.writerows(self.rows)
+        writer.writerow(self.data_columns)
+        writer.writerows(self.data)
         return out.getvalue()
 
 
@@ -154,13 +163,20 @@ def run_metrics(
 # ----------------------------------------------------------------------------- formatting
 
 
-def _mean_sd(x: np.ndarray, digits: int) -> str:
+def _summary(x: np.ndarray) -> tuple[int, float, float]:
+    """(n, mean, sample sd) of the non-NaN values; NaN where there are too few."""
     x = np.asarray(x, np.float64)
     x = x[~np.isnan(x)]
-    if x.size == 0:
+    mean = float(np.mean(x)) if x.size else float("nan")
+    sd = float(np.std(x, ddof=1)) if x.size > 1 else float("nan")
+    return int(x.size), mean, sd
+
+
+def _mean_sd(x: np.ndarray, digits: int) -> str:
+    n, mean, sd = _summary(x)
+    if n == 0:
         return "-"
-    sd = f"{np.std(x, ddof=1):.{digits}f}" if x.size > 1 else "-"
-    return f"{np.mean(x):.{digits}f} ± {sd}"
+    return f"{mean:.{digits}f} ± {sd:.{digits}f}" if n > 1 else f"{mean:.{digits}f} ± -"
 
 
 class Test(NamedTuple):
@@ -173,6 +189,14 @@ class Test(NamedTuple):
     @property
     def text(self) -> str:
         return stats.format_t(self.t) if self.n >= 2 else "-"
+
+    @property
+    def df(self) -> float:
+        return float(self.n - 1) if self.n >= 2 else float("nan")
+
+    @property
+    def p(self) -> float:
+        return stats.p_value(self.t, self.n)
 
 
 def paired(x1: np.ndarray, x2: np.ndarray) -> Test:
@@ -192,29 +216,39 @@ def _legend(sizes: set[int], x1: str, x2: str) -> tuple[str, ...]:
         f"** |t| > {stats.critical_value(n, 0.01):.3f} (alpha 0.01), two-tailed."
         for n in sorted(sizes)
     )
-    note = f"t of thesis equation 3.3 with D = {x1} - {x2}; a bracketed t: {x2} has the lower mean."
+    note = (
+        f"t of thesis equation 3.3 with D = {x1} - {x2}; a bracketed t: {x2} has the lower mean. "
+        "The CSV gives t signed, with its df and two-tailed p."
+    )
     return lines + (note,)
 
 
 # ----------------------------------------------------------------------------- tables
 
+TEST_COLUMNS = ("n", "mean", "sd", "t", "df", "p")  # the CSV's numbers of a tested row
+
 
 def _against_baseline(
     values: np.ndarray, groups: Sequence[str], members: Sequence[str], base: int, digits: int
-) -> tuple[list[tuple[str, ...]], set[int]]:
-    """Rows (group, member, mean ± sd, t, mark) testing every member against member `base`
-    within each group, and the sample sizes used. values: (groups, members, seeds)."""
-    rows, sizes = [], set()
+) -> tuple[list[tuple[str, ...]], list[tuple], set[int]]:
+    """Every member tested against member `base` within each group. values: (groups, members,
+    seeds). Returns the Markdown rows (group, member, mean ± sd, t, mark), the numeric rows
+    (group, member, n, mean, sd, t, df, p; t, df, p NaN for the baseline) and the sample sizes
+    the tests used."""
+    rows, data, sizes = [], [], set()
     for g, group in enumerate(groups):
         for i, member in enumerate(members):
             cell = _mean_sd(values[g, i], digits)
+            summary = _summary(values[g, i])
             if i == base:
                 rows.append((group, member, cell, "—", ""))
+                data.append((group, member, *summary, *(float("nan"),) * 3))
                 continue
             test = paired(values[g, base], values[g, i])
             sizes.add(test.n)
             rows.append((group, member, cell, test.text, test.mark))
-    return rows, sizes
+            data.append((group, member, *summary, test.t, test.df, test.p))
+    return rows, data, sizes
 
 
 def architecture_table(m: RunMetrics, digits: int = 4) -> Table | None:
@@ -222,28 +256,34 @@ def architecture_table(m: RunMetrics, digits: int = 4) -> Table | None:
     if BASELINE_ARCH not in m.architectures:
         return None
     b = m.architectures.index(BASELINE_ARCH)
-    rows, sizes = _against_baseline(m.best_f1, m.algorithms, m.architectures, b, digits)
+    rows, data, sizes = _against_baseline(m.best_f1, m.algorithms, m.architectures, b, digits)
     return Table(
         "f1_architectures",
         f"Best f1 (m): each architecture against {BASELINE_ARCH}, per algorithm",
         ("algorithm", "architecture", "best f1 (mean ± sd)", f"t vs {BASELINE_ARCH}", "sig."),
         tuple(rows),
         _legend(sizes, BASELINE_ARCH, "architecture"),
+        ("algorithm", "architecture") + TEST_COLUMNS,
+        tuple(data),
     )
 
 
 def _against_main(m: RunMetrics, values: np.ndarray, what: str, name: str, digits: int):
+    """SPANN against every other algorithm of the study (evosax strategies too), per
+    architecture; None without SPANN or without another algorithm."""
     if MAIN_ALGORITHM not in m.algorithms or len(m.algorithms) < 2:
         return None
     s = m.algorithms.index(MAIN_ALGORITHM)
     by_architecture = np.swapaxes(values, 0, 1)  # (T, A, S)
-    rows, sizes = _against_baseline(by_architecture, m.architectures, m.algorithms, s, digits)
+    rows, data, sizes = _against_baseline(by_architecture, m.architectures, m.algorithms, s, digits)
     return Table(
         name,
         f"{what}: SPANN against each comparison algorithm, per architecture",
         ("architecture", "algorithm", f"{what} (mean ± sd)", "t vs spann", "sig."),
         tuple(rows),
         _legend(sizes, MAIN_ALGORITHM, "algorithm"),
+        ("architecture", "algorithm") + TEST_COLUMNS,
+        tuple(data),
     )
 
 
@@ -267,29 +307,35 @@ def cost_table(m: RunMetrics) -> Table | None:
     return table._replace(notes=table.notes + (note,))
 
 
+F2_METRICS = (
+    ("hidden units of best", "best_hidden"),
+    ("front size", "front_size"),
+    ("distinct H", "distinct_hidden"),
+)
+
+
 def f2_table(m: RunMetrics) -> Table:
     """The f2 side, per algorithm and architecture, mean ± sd over the seeds."""
-    rows = tuple(
-        (
-            alg,
-            arch,
-            _mean_sd(m.best_hidden[a, t], 2),
-            _mean_sd(m.front_size[a, t], 2),
-            _mean_sd(m.distinct_hidden[a, t], 2),
-        )
-        for a, alg in enumerate(m.algorithms)
-        for t, arch in enumerate(m.architectures)
-    )
+    rows, data = [], []
+    for a, alg in enumerate(m.algorithms):
+        for t, arch in enumerate(m.architectures):
+            values = [getattr(m, field)[a, t] for _, field in F2_METRICS]
+            rows.append((alg, arch, *(_mean_sd(v, 2) for v in values)))
+            summaries = [_summary(v) for v in values]
+            data.append((alg, arch, *(x for _, *mean_sd in summaries for x in mean_sd)))
     return Table(
         "f2",
         "f2: hidden units of the best controller, final non-dominated set (mean ± sd over seeds)",
-        ("algorithm", "architecture", "hidden units of best", "front size", "distinct H"),
-        rows,
+        ("algorithm", "architecture") + tuple(label for label, _ in F2_METRICS),
+        tuple(rows),
         (
             "Front size: genomes on the final non-dominated set; distinct H: distinct hidden-unit "
             "counts among them (controllers of different sizes from one run; with two objectives "
             "also the front's distinct (f1, f2) points, so the difference counts clones).",
         ),
+        ("algorithm", "architecture")
+        + tuple(f"{field}_{s}" for _, field in F2_METRICS for s in ("mean", "sd")),
+        tuple(data),
     )
 
 
@@ -330,11 +376,14 @@ def nntype0_competitive(m: RunMetrics) -> list[str]:
     return sentences
 
 
-def spann_cheaper(m: RunMetrics, others: Sequence[str] = ("weighted_sum", "sde")) -> list[str]:
-    """Per architecture and comparison algorithm: did SPANN reach its front at lower cost?"""
+def spann_cheaper(m: RunMetrics, others: Sequence[str] | None = None) -> list[str]:
+    """Per architecture and comparison algorithm (default: every other algorithm of the study,
+    evosax strategies too): did SPANN reach 90% of its final best f1 at lower cost?"""
     if MAIN_ALGORITHM not in m.algorithms:
         return []
     s = m.algorithms.index(MAIN_ALGORITHM)
+    if others is None:
+        others = [a for a in m.algorithms if a != MAIN_ALGORITHM]
     sentences = []
     for other in others:
         if other not in m.algorithms:
@@ -365,7 +414,8 @@ def known_results(m: RunMetrics) -> str:
         "",
         "Teo & Abbass report that pure reactive NNType0 controllers were competitive, and that "
         "SPANN reached its front at lower cost than the weighted-sum and single-objective (SDE) "
-        "algorithms. For this run (paired t-tests of equation 3.3, alpha 0.05, two-tailed):",
+        "algorithms. For this run, against every comparison algorithm it has (paired t-tests of "
+        "equation 3.3, alpha 0.05, two-tailed):",
         "",
     ]
     competitive, cheaper = nntype0_competitive(m), spann_cheaper(m)

@@ -85,13 +85,60 @@ def test_tables_layout_and_csv():
     assert spann_t3[3] == (f"({abs(want):.2f})" if want > 0 else f"{abs(want):.2f}")
     assert "2.776" in arch.markdown() and "4.604" in arch.markdown()  # df = 4 critical values
     rows = list(csv.reader(io.StringIO(found["f1_algorithms"].csv())))
-    assert rows[0] == list(found["f1_algorithms"].columns) and len(rows) == 1 + 16
+    assert rows[0] == ["architecture", "algorithm", "n", "mean", "sd", "t", "df", "p"]
+    assert len(rows) == 1 + 16
     assert found["f2"].markdown().count("\n| ") == 1 + 16
     # without an NNType0 or a SPANN, those tables are left out
     no_base = m._replace(architectures=("NNType1", "NNType2", "NNType3", "NNType4"))
     no_spann = m._replace(algorithms=("pde", "sde", "weighted_sum", "x"))
     assert "f1_architectures" not in {t.name for t in tables.comparison_tables(no_base)}
     assert {t.name for t in tables.comparison_tables(no_spann)} == {"f1_architectures", "f2"}
+
+
+def _csv_numbers(table, labels=2):
+    """The CSV of a table: its header, and each row as (labels, floats); a cell that is not a
+    number fails here."""
+    header, *rows = list(csv.reader(io.StringIO(table.csv())))
+    return header, [(tuple(r[:labels]), np.array([float(x) for x in r[labels:]])) for r in rows]
+
+
+def test_csv_holds_numbers_that_scipy_reproduces():
+    m = metrics(seed=3)
+    best = m.best_f1.copy()
+    best[2, 1, 0] = np.nan  # one sde NNType1 run without a value: 4 pairs, df 3
+    m = m._replace(best_f1=best)
+    found = {t.name: t for t in tables.comparison_tables(m)}
+    header, rows = _csv_numbers(found["f1_architectures"])
+    assert header == ["algorithm", "architecture", "n", "mean", "sd", "t", "df", "p"]
+    assert [labels for labels, _ in rows] == [(a, t) for a in ALGS for t in ARCHS]
+    for (alg, arch), (n, mean, sd, t, df, p) in rows:
+        x1, x2 = best[ALGS.index(alg), 0], best[ALGS.index(alg), ARCHS.index(arch)]
+        have = ~np.isnan(x2)
+        assert n == have.sum()
+        np.testing.assert_allclose([mean, sd], [x2[have].mean(), x2[have].std(ddof=1)], rtol=1e-12)
+        if arch == "NNType0":
+            assert np.isnan([t, df, p]).all()
+            continue
+        both = have & ~np.isnan(x1)
+        ref = scipy.stats.ttest_rel(x1[both], x2[both])
+        np.testing.assert_allclose([t, p], [ref.statistic, ref.pvalue], rtol=1e-9)
+        assert df == both.sum() - 1 == ref.df
+    # the cost table (SPANN against each algorithm) and the f2 table are numbers too
+    header, rows = _csv_numbers(found["cost_algorithms"])
+    (arch, alg), values = rows[len(ALGS) * 2 + 3]  # NNType2, weighted_sum
+    assert (arch, alg) == ("NNType2", "weighted_sum")
+    ref = scipy.stats.ttest_rel(m.evaluations[0, 2], m.evaluations[3, 2])
+    np.testing.assert_allclose(values[3:], [ref.statistic, ref.df, ref.pvalue], rtol=1e-9)
+    header, rows = _csv_numbers(found["f2"])
+    assert header[2:] == [
+        f"{field}_{s}" for field in ("best_hidden", "front_size", "distinct_hidden")
+        for s in ("mean", "sd")
+    ]  # fmt: skip
+    (alg, arch), values = rows[len(ARCHS) + 1]
+    assert (alg, arch) == ("pde", "NNType1")
+    want = [f(getattr(m, name)[1, 1]) for name in ("best_hidden", "front_size", "distinct_hidden")
+            for f in (np.mean, lambda x: np.std(x, ddof=1))]  # fmt: skip
+    np.testing.assert_allclose(values, want, rtol=1e-12)
 
 
 @pytest.mark.parametrize("gap", [-0.2, 0.0, 0.5])
@@ -120,7 +167,7 @@ def test_spann_cheaper_both_ways(spann_cost):
     cost = m.evaluations.copy()
     cost[0] += spann_cost - 1000.0
     sentences = tables.spann_cheaper(m._replace(evaluations=cost))
-    assert len(sentences) == 2 * len(ARCHS)  # weighted_sum and sde, every architecture
+    assert len(sentences) == 3 * len(ARCHS)  # pde, sde and weighted_sum, every architecture
     for s in sentences:
         if spann_cost < 1000:
             assert " holds (" in s
@@ -168,6 +215,6 @@ def test_tiny_thesis_small_report_has_every_table(tiny_run):
     ):
         assert title in text, title
     assert text.count("NNType0 competitive") == 4
-    assert text.count("SPANN cheaper than") == 8
+    assert text.count("SPANN cheaper than") == 12  # against pde, sde, weighted_sum
     f2 = list(csv.reader(io.StringIO((tiny_run / "tables" / "f2.csv").read_text())))
     assert len(f2) == 1 + 16
