@@ -27,6 +27,12 @@ import numpy as np
 
 JOINT_NAMES = ("UBL", "UFL", "UBR", "UFR", "LBL", "LFL", "LBR", "LFR")
 FOOT_NAMES = ("LBL", "LFL", "LBR", "LFR")
+# the codes' letters in words: (U)pper/(L)ower, (B)ack/(F)ront, (L)eft/(R)ight
+CODE_WORDS = (
+    {"U": "upper", "L": "lower"},
+    {"B": "back", "F": "front"},
+    {"L": "left", "R": "right"},
+)
 LEG_SIGNS = {"BL": (-1, 1), "FL": (1, 1), "BR": (-1, -1), "FR": (1, -1)}  # (x sign, y sign)
 INTEGRATORS = ("euler", "implicit", "implicitfast", "rk4")
 SOLVERS = ("newton", "cg", "pgs")
@@ -41,6 +47,13 @@ _MJCF_NAMES = {
     "cg": "CG",
     "pgs": "PGS",
 }
+
+
+def limb_name(code: str) -> str:
+    """A joint or limb code in words: 'UBL' -> 'upper back left', 'LFR' -> 'lower front right'."""
+    if len(code) != 3 or any(c not in words for c, words in zip(code, CODE_WORDS, strict=True)):
+        raise ValueError(f"{code!r} is not a limb code (one of {', '.join(JOINT_NAMES)})")
+    return " ".join(words[c] for c, words in zip(code, CODE_WORDS, strict=True))
 
 
 @dataclasses.dataclass(frozen=True)

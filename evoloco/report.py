@@ -15,8 +15,12 @@ sizes are known in advance:
 - f1.png: best f1 per generation, one panel per algorithm, one line per architecture: the mean
   over seeds with the band from the minimum to the maximum seed.
 - fronts.png: final Pareto fronts, f1 (distance) against f2 (active hidden units), one panel per
-  algorithm, one colour per architecture, every seed's front drawn.
-- gait.png: the best gait of the run, replayed: its 8 joint angles and 4 foot contacts over time.
+  algorithm, one colour and marker per architecture (per seed when the study has one
+  architecture). The front drawn is the non-dominated set of the group's final points
+  (`front_split`: pooled over its seeds); points of a seed's front that another seed dominates
+  are drawn faintly, unjoined.
+- gait.png: the best gait of the run, replayed: its 8 joint angles (named, one colour per leg,
+  hips solid, knees dashed; the legend beside the plot) and 4 foot contacts over time.
 """
 
 from __future__ import annotations
@@ -29,9 +33,9 @@ from typing import Any
 import jax.numpy as jnp
 import numpy as np
 
-from evoloco import controllers, rollout, rundir, stats, tables
+from evoloco import controllers, pareto, rollout, rundir, stats, tables
 from evoloco.config import Config
-from evoloco.creature import FOOT_NAMES, JOINT_NAMES
+from evoloco.creature import FOOT_NAMES, JOINT_NAMES, limb_name
 from evoloco.genome import Genome
 from evoloco.rundir import RunResults, load_results, log
 
@@ -169,7 +173,7 @@ def summary_text(run_dir: str | Path) -> str:
 def ttest_markdown(res: RunResults) -> str:
     """t-test tables of every architecture against NNType0, via evoloco.stats.ttest_table."""
     header = (
-        "Paired t-tests on final best f1 (SPEC section 5, equation 3.3): each architecture "
+        "Paired t-tests on final best f1 (thesis section 3.5.1, equation 3.3): each architecture "
         "against NNType0 over the paired seeds; a bracketed t marks a lower mean than NNType0.\n\n"
     )
     if "NNType0" not in res.architectures:
@@ -261,38 +265,56 @@ def plot_f1(res: RunResults, path: Path) -> Path:
     return path
 
 
+def front_split(distance: np.ndarray, hidden: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Split points (f1 maximised, f2 minimised) into the non-dominated ones and the rest.
+
+    Args:
+      distance, hidden: (M,) f1 and f2 of the points; a point with a NaN is dropped.
+    Returns:
+      (front (K, 2), dominated (M', 2)), columns (f2, f1); the front sorted by f2 then f1, its
+      duplicates kept (pareto.nondominated on (-f1, f2)).
+    """
+    points = np.stack([np.asarray(hidden, np.float32), np.asarray(distance, np.float32)], -1)
+    points = points[np.isfinite(points).all(axis=1)]
+    if not len(points):
+        return points, points
+    on = np.asarray(pareto.nondominated(jnp.asarray(points * np.float32([1, -1]))))
+    front = points[on]
+    return front[np.lexsort((front[:, 1], front[:, 0]))], points[~on]
+
+
 def plot_fronts(res: RunResults, path: Path) -> Path:
     plt = _plt()
     dist = res.history["front_distance"][-1]  # (A, T, S, N)
     hidden = res.history["front_hidden"][-1]
     num_alg = len(res.algorithms)
+    by_seed = len(res.architectures) == 1
+    if by_seed:  # one group per seed, each its own front
+        groups = [(f"seed {seed}", [(0, s)]) for s, seed in enumerate(res.seeds)]
+        pooled = "one front per seed"
+    else:  # one group per architecture, pooled over its seeds
+        seeds = range(len(res.seeds))
+        groups = [(arch, [(t, s) for s in seeds]) for t, arch in enumerate(res.architectures)]
+        pooled = f"non-dominated over {len(res.seeds)} seed(s); faint: dominated"
     fig, axes = _panels(plt, "fronts", num_alg)
-    colors = _colors(len(res.architectures))
+    colors = _colors(len(groups))
     markers = "osD^v<>p*h"
     for a, alg in enumerate(res.algorithms):
         ax = axes[0, a]
-        for t, arch in enumerate(res.architectures):
-            for s in range(len(res.seeds)):
-                d, hh = dist[a, t, s], hidden[a, t, s]
-                keep = np.isfinite(d) & np.isfinite(hh)
-                order = np.argsort(hh[keep])
-                x, y = hh[keep][order], d[keep][order]
-                ax.step(x, y, where="post", color=colors[t], alpha=0.4, lw=0.8)
-                ax.plot(
-                    x,
-                    y,
-                    ls="",
-                    color=colors[t],
-                    marker=markers[t % len(markers)],
-                    ms=4,
-                    label=arch if s == 0 else None,
-                )
+        for g, (label, runs) in enumerate(groups):
+            d = np.concatenate([dist[a, t, s] for t, s in runs])
+            h = np.concatenate([hidden[a, t, s] for t, s in runs])
+            front, dominated = front_split(d, h)
+            style = dict(color=colors[g], marker=markers[g % len(markers)], ls="")
+            ax.plot(*dominated.T, ms=3, alpha=0.25, mfc="none", **style)
+            ax.step(*front.T, where="post", color=colors[g], lw=1.0, alpha=0.8)
+            ax.plot(*front.T, ms=5, label=label, **style)
         ax.set_title(f"{alg}: final fronts")
         ax.set_xlabel("f2: active hidden units")
         ax.set_xlim(-0.5, res.config.evolution.num_hidden + 0.5)
         ax.grid(alpha=0.3)
     axes[0, 0].set_ylabel("f1: distance (m)")
-    axes[0, -1].legend(fontsize="small")
+    axes[0, -1].legend(fontsize="small", title=pooled, title_fontsize="x-small")
     fig.savefig(path, dpi=DPI)
     plt.close(fig)
     return path
@@ -363,7 +385,13 @@ def replay_gait(res: RunResults, index: tuple[int, int, int] | None = None) -> d
     return out
 
 
-def plot_gait(gait: dict[str, Any], path: Path) -> Path:
+def joint_label(code: str) -> str:
+    """Legend text of a joint: 'UBL upper back left (hip)', 'LBL lower back left (knee)'."""
+    return f"{code} {limb_name(code)} ({'hip' if code[0] == 'U' else 'knee'})"
+
+
+def gait_figure(gait: dict[str, Any]):
+    """The figure of plot_gait: joint angles above (legend to their right), foot contacts below."""
     plt = _plt()
     sensors = np.asarray(gait["sensors"])  # (T+1, 12)
     time = np.arange(sensors.shape[0]) * float(gait["dt"])
@@ -371,13 +399,19 @@ def plot_gait(gait: dict[str, Any], path: Path) -> Path:
     fig, (ax1, ax2) = plt.subplots(
         2, 1, figsize=(w, h), dpi=DPI, sharex=True, height_ratios=(3, 2), layout="constrained"
     )
-    colors = _colors(8)
-    for j, name in enumerate(JOINT_NAMES):
+    leg_colors = _colors(len(FOOT_NAMES))  # one colour per leg, by its last two letters
+    leg_of = {foot[1:]: i for i, foot in enumerate(FOOT_NAMES)}
+    for j, code in enumerate(JOINT_NAMES):
         ax1.plot(
-            time, sensors[:, j], color=colors[j], lw=1.0, ls="-" if j < 4 else "--", label=name
+            time,
+            sensors[:, j],
+            color=leg_colors[leg_of[code[1:]]],
+            lw=1.0,
+            ls="-" if code[0] == "U" else "--",
+            label=joint_label(code),
         )
     ax1.set_ylabel("joint angle (rad)")
-    ax1.legend(ncol=8, fontsize="x-small", loc="upper center")
+    ax1.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small", frameon=False)
     xy = np.asarray(gait["torso_xy"])
     dist = float(np.hypot(*(xy[-1] - xy[0])))
     ax1.set_title(
@@ -388,13 +422,22 @@ def plot_gait(gait: dict[str, Any], path: Path) -> Path:
     for f in range(len(FOOT_NAMES)):
         touching = sensors[:, 8 + f] > 0
         ax2.fill_between(
-            time, f + 0.1, f + 0.9, where=touching, step="mid", color=colors[4 + f], lw=0
+            time, f + 0.1, f + 0.9, where=touching, step="mid", color=leg_colors[f], lw=0
         )
-    ax2.set_yticks(np.arange(4) + 0.5, [f"{n} foot" for n in FOOT_NAMES])
-    ax2.set_ylim(0, 4)
+    ax2.set_yticks(
+        np.arange(len(FOOT_NAMES)) + 0.5,
+        [f"{limb_name(foot)[len('lower ') :]} foot ({foot})" for foot in FOOT_NAMES],
+    )
+    ax2.set_ylim(0, len(FOOT_NAMES))
     ax2.set_xlabel("time (s)")
     ax2.set_ylabel("ground contact")
     ax2.grid(alpha=0.3, axis="x")
+    return fig
+
+
+def plot_gait(gait: dict[str, Any], path: Path) -> Path:
+    plt = _plt()
+    fig = gait_figure(gait)
     fig.savefig(path, dpi=DPI)
     plt.close(fig)
     return path

@@ -133,7 +133,54 @@ def test_gait_plot(tmp_path):
     }
     img = _image(report.plot_gait(gait, tmp_path / "gait.png"))
     assert img.shape[:2] == (640, 960)
-    assert _has_colour(img, "#1f77b4") and _has_colour(img, "#9467bd")  # UBL line, LBL contacts
+    assert _has_colour(img, "#1f77b4") and _has_colour(img, "#d62728")  # back left, front right
+    fig = report.gait_figure(gait)
+    angles, contacts = fig.axes
+    legend = angles.get_legend()
+    assert [x.get_text() for x in legend.get_texts()] == [
+        "UBL upper back left (hip)", "UFL upper front left (hip)",
+        "UBR upper back right (hip)", "UFR upper front right (hip)",
+        "LBL lower back left (knee)", "LFL lower front left (knee)",
+        "LBR lower back right (knee)", "LFR lower front right (knee)",
+    ]  # fmt: skip
+    assert [x.get_text() for x in contacts.get_yticklabels()] == [
+        "back left foot (LBL)", "front left foot (LFL)",
+        "back right foot (LBR)", "front right foot (LFR)",
+    ]  # fmt: skip
+    # the legend sits beside the curves' axes, not over them
+    fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    box, area = legend.get_window_extent(renderer), angles.get_window_extent(renderer)
+    assert box.x0 >= area.x1 and not box.overlaps(area)
+    # every angle trace is the sensor column of the joint its label names
+    for line, j in zip(angles.get_lines(), range(8), strict=True):
+        np.testing.assert_array_equal(line.get_ydata(), sensors[:, j])
+
+
+def _dominated_brute_force(f1, f2):
+    """For each point (f1 maximised, f2 minimised), is some other point at least as good in
+    both and better in one?"""
+    return np.array([
+        any(f1[j] >= f1[i] and f2[j] <= f2[i] and (f1[j] > f1[i] or f2[j] < f2[i])
+            for j in range(len(f1)))
+        for i in range(len(f1))
+    ])  # fmt: skip
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_front_drawn_is_exactly_the_nondominated_set(seed):
+    rng = np.random.default_rng(seed)
+    f2 = rng.integers(0, 8, 60).astype(np.float32)  # ties in f2, as hidden units give
+    f1 = rng.choice(rng.uniform(0, 0.05, 20), 60).astype(np.float32)  # ties and duplicates
+    f1[:5] = np.nan  # off a seed's front (NaN padding): never drawn
+    front, dominated = report.front_split(f1, f2)
+    real = ~np.isnan(f1)
+    points = np.stack([f2[real], f1[real]], axis=1)
+    off = _dominated_brute_force(f1[real], f2[real])
+    assert 0 < (~off).sum() < len(points)
+    assert [tuple(p) for p in front] == sorted(tuple(p) for p in points[~off])  # by f2, then f1
+    assert sorted(tuple(p) for p in dominated) == sorted(tuple(p) for p in points[off])
+    assert (np.diff(front[:, 1]) >= 0).all()  # along a front, f1 grows with f2
 
 
 def test_final_fronts(run_dir):
