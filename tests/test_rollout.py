@@ -1,7 +1,10 @@
-"""evaluate against simulate, mixed architectures, failures, and no recompilation."""
+"""evaluate against simulate, mixed architectures, failures, no recompilation, and the README's
+Python snippet (which uses these tests' shapes, so it compiles nothing new here)."""
 
 import logging
+import math
 import re
+from pathlib import Path
 
 import chex
 import hypothesis
@@ -164,3 +167,12 @@ def test_extreme_weights_give_finite_fitness_or_failed(population, edits, arch):
     # an individual whose weights are all finite and moderate is not failed by its neighbours
     untouched = np.setdiff1d(np.arange(N), [k for k, *_ in edits])
     assert not failed[untouched].any()
+
+
+def test_readme_python_snippet_runs_as_written(capsys):
+    readme = Path(__file__).resolve().parent.parent / "README.md"
+    (code,) = re.findall(r"^```python\n(.*?)^```", readme.read_text(), re.S | re.M)
+    exec(compile(code, str(readme), "exec"), {"__name__": "readme"})
+    best, *_ = capsys.readouterr().out.splitlines()
+    distance = float(best.split()[0])  # the best f1 of 16 random controllers, in metres
+    assert math.isfinite(distance) and 0 < distance < 0.5
