@@ -36,6 +36,7 @@ parents). Objectives should otherwise be finite; give a failed evaluation a fini
 """
 
 import dataclasses
+import difflib
 import functools
 import importlib
 from collections.abc import Callable
@@ -525,24 +526,50 @@ ALGORITHMS: dict[str, AlgorithmEntry] = {
 """The built-in algorithms, by the names configs use (the one place they are defined)."""
 
 EVOSAX_PREFIX = "evosax."
+EVOSAX_INSTALL = "pip install -e '.[evosax]' (a checkout) or pip install 'evoloco[evosax]'"
+
+
+def _evosax_adapter() -> Any:
+    """evoloco.evosax_adapter (an optional heavy dependency, imported only when asked for)."""
+    return importlib.import_module("evoloco.evosax_adapter")
+
+
+def evosax_names() -> tuple[str, ...] | None:
+    """ "evosax.<strategy>" of every strategy evoloco runs; None where evosax is not installed."""
+    try:
+        adapter = _evosax_adapter()
+    except ModuleNotFoundError:
+        return None
+    return tuple(EVOSAX_PREFIX + s for s in adapter.STRATEGIES)
+
+
+def unknown_algorithm(name: str) -> ValueError:
+    """The error for a name `lookup` does not know: the closest name and every allowed one (the
+    evosax strategies where evosax is installed, else how to install it)."""
+    evosax = evosax_names()
+    known = (*ALGORITHMS, *(evosax or ()))
+    close = difflib.get_close_matches(name, known, n=1)
+    hint = f" Did you mean '{close[0]}'?" if close else ""
+    more = "" if evosax else f" (and evosax.<strategy> with evosax: {EVOSAX_INSTALL})"
+    return ValueError(f"unknown algorithm {name!r}.{hint} Allowed: {', '.join(known)}{more}")
 
 
 def lookup(name: str) -> AlgorithmEntry:
     """The entry of a built-in algorithm, or of "evosax.<strategy>" (evoloco.evosax_adapter)."""
     if name in ALGORITHMS:
         return ALGORITHMS[name]
-    if name.startswith(EVOSAX_PREFIX):
-        try:  # optional heavy dependency, imported only when asked for
-            adapter = importlib.import_module("evoloco.evosax_adapter")
-        except ModuleNotFoundError as err:
-            raise ValueError(
-                f"algorithm {name!r} needs evosax ({err.name} is missing): "
-                "pip install -e '.[evosax]'"
-            ) from None
-        return adapter.lookup(name[len(EVOSAX_PREFIX) :])
-    raise ValueError(
-        f"unknown algorithm {name!r}; allowed: {', '.join(ALGORITHMS)}, {EVOSAX_PREFIX}<strategy>"
-    )
+    if not name.startswith(EVOSAX_PREFIX):
+        raise unknown_algorithm(name)
+    try:
+        adapter = _evosax_adapter()
+    except ModuleNotFoundError as err:
+        raise ValueError(
+            f"algorithm {name!r} needs evosax ({err.name} is missing): {EVOSAX_INSTALL}"
+        ) from None
+    strategy = name[len(EVOSAX_PREFIX) :]
+    if strategy not in adapter.STRATEGIES:
+        raise unknown_algorithm(name)
+    return adapter.STRATEGIES[strategy]
 
 
 def option_docs(options: type) -> dict[str, str]:

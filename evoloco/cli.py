@@ -72,7 +72,8 @@ examples:
   evoloco evolve                                  quick study (configs/quick.yaml), a few minutes
   evoloco evolve --set evolution.generations=50   any config value can be overridden
   evoloco study thesis                            the thesis study (Table 3.4; GPU recommended)
-  evoloco study thesis --resume runs/thesis       continue a stopped run, bit for bit
+  evoloco study --resume runs/thesis              continue a stopped run, bit for bit
+  evoloco evolve --resume runs/x --generations 50 extend a run to 50 generations, bit for bit
   evoloco report runs/thesis                      tables and plots from saved results
   evoloco render runs/thesis --arch NNType3       video of the best NNType3 gait
   evoloco bench throughput                        run benchmarks/throughput.py
@@ -97,13 +98,20 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE", help=SET_HELP
     )
+    p.add_argument(
+        "--generations",
+        type=int,
+        help="evolution.generations; with --resume, more than the run's own extends it (bit for "
+        "bit as if asked for from the start)",
+    )
     p.add_argument("--name", help="run directory name under --out-dir (default: a timestamp)")
     p.add_argument("--out-dir", help="parent folder of run directories (default: runs)")
     p.add_argument(
         "--resume",
         metavar="RUN_DIR",
-        help="continue the stopped run in RUN_DIR from its checkpoint; its config.yaml "
-        "is used and only run.* settings may be changed with --set",
+        help="continue the stopped run in RUN_DIR from its checkpoint (or extend a finished "
+        "one with --generations); its config.yaml is used and only run.* settings may be changed "
+        "with --set",
     )
     p.add_argument("--no-video", action="store_true", help="skip the video of the best gait")
     p.add_argument("--no-plots", action="store_true", help="skip the plots")
@@ -152,7 +160,6 @@ examples:
     )
     p.add_argument("--seeds", nargs="+", type=int, metavar="SEED", help="seeds (study.seeds)")
     p.add_argument("--population", type=int, help="evolution.population")
-    p.add_argument("--generations", type=int, help="evolution.generations")
     p.add_argument("--steps", type=int, help="evolution.steps (control steps per evaluation)")
     _add_run_options(p)
 
@@ -180,11 +187,12 @@ examples:
 
     p = command(
         "report",
-        help="tables and plots from a finished run",
+        help="tables and plots from a finished (or stopped) run",
         description="""\
 (Re)write the tables and plots of a finished run from its saved results: summary.md, ttest.md,
 comparisons.md and tables/*.csv (every comparison, evoloco.tables), gait.npz (the best gait,
-replayed), plots/f1.png, plots/fronts.png, plots/gait.png.
+replayed), plots/f1.png, plots/fronts.png, plots/gait.png. A stopped run (a checkpoint, no final
+results) is reported as far as its checkpoint goes, each table marked partial.
 
 examples:
   evoloco report runs/thesis
@@ -308,7 +316,7 @@ def _flag_text(flag: str, value: object) -> str:
 
 def _resume(args: argparse.Namespace, stop: runner.StopRequest) -> int:
     run_dir = Path(args.resume)
-    fixed = _given(args, list(EXPERIMENT_FLAGS))
+    fixed = _given(args, [f for f in EXPERIMENT_FLAGS if f != "generations"])
     if fixed:
         raise config_mod.ConfigError(
             f"{_flag_text(*fixed[0])}: only run.* settings may change when resuming "
@@ -322,12 +330,23 @@ def _resume(args: argparse.Namespace, stop: runner.StopRequest) -> int:
             f"{moved[0]}: a resumed run stays in {run_dir} (run.name and run.out_dir place a "
             "new run)"
         )
-    overrides = _run_overrides(args)
+    overrides = _generations_override(args) + _run_overrides(args)
     if rundir.is_sweep(run_dir):
         return _run_sweep_dir(run_dir, overrides, stop)
     config = rundir.load_run_config(run_dir, overrides)
     _run_and_report(config, stop, run_dir, resume=True)
     return EXIT_OK
+
+
+def _generations_override(args: argparse.Namespace) -> list[str]:
+    return [] if args.generations is None else [f"evolution.generations={args.generations}"]
+
+
+def _log_base(config: str) -> None:
+    """Say which file gave what, for a config that names a `base`."""
+    note = config_mod.base_note(config)
+    if note:
+        log(f"config: {note}")
 
 
 def _run_and_report(
@@ -337,7 +356,7 @@ def _run_and_report(
     resume: bool = False,
 ) -> Path:
     """run -> report -> video -> summary on stdout (a resume of a finished run: nothing)."""
-    finished = resume and rundir.is_finished(run_dir)
+    finished = resume and rundir.finished_generations(run_dir) >= config.evolution.generations
     run_dir = runner.run(config, run_dir, resume=resume, stop=stop)
     if finished:
         return run_dir
@@ -357,6 +376,7 @@ def cmd_evolve(args: argparse.Namespace, stop: runner.StopRequest) -> int:
     given = _given(args, list(EXPERIMENT_FLAGS))
     shortcuts = [f"{EXPERIMENT_FLAGS[flag]}={json.dumps(value)}" for flag, value in given]
     config = config_mod.load_config(args.config, shortcuts + _run_overrides(args))
+    _log_base(args.config)
     _run_and_report(config, stop)
     return EXIT_OK
 
@@ -370,7 +390,8 @@ def cmd_study(args: argparse.Namespace, stop: runner.StopRequest) -> int:
         return _resume(args, stop)
     if not args.config:
         raise ConfigError("study needs a CONFIG (e.g. thesis) or --resume RUN_DIR")
-    points = config_mod.load_sweep(args.config, _run_overrides(args))
+    points = config_mod.load_sweep(args.config, _generations_override(args) + _run_overrides(args))
+    _log_base(args.config)
     if len(points) == 1 and points[0][0] == "":
         _run_and_report(points[0][1], stop)
         return EXIT_OK
@@ -394,11 +415,11 @@ def _run_sweep_dir(parent: Path, overrides: list[str], stop: runner.StopRequest)
     labels = rundir.sweep_points(parent)
     for i, label in enumerate(labels):
         run_dir = parent / label
-        if rundir.is_finished(run_dir):
+        config = rundir.load_run_config(run_dir, overrides)
+        if rundir.finished_generations(run_dir) >= config.evolution.generations:
             log(f"[{i + 1}/{len(labels)}] {label}: complete")
             continue
         log(f"[{i + 1}/{len(labels)}] {label}")
-        config = rundir.load_run_config(run_dir, overrides)
         try:
             _run_and_report(config, stop, run_dir, resume=True)
         except runner.Stopped as stopped:
@@ -495,6 +516,9 @@ def cmd_config(args: argparse.Namespace) -> int:
             print(name)
         return EXIT_OK
     points = config_mod.load_sweep(args.config, args.overrides)
+    note = config_mod.base_note(args.config)
+    if note:
+        print(f"# {note}")
     for label, cfg in points:
         if label:
             print(f"# sweep point {label}")

@@ -9,6 +9,9 @@ A config file has up to six top-level sections, each optional (missing keys keep
     run:        out_dir, name, chunk, max_batch, checkpoint_every, ... (how a run is executed and
                 saved; never changes the results beyond float rounding)
     sweep:      {dotted.key: [value, ...]} one study per combination (only `evoloco study`)
+    base:       another config (a name such as quick, or a file, from this file's folder) that
+                gives what this file does not name: its sections are merged under this file's,
+                key by key (`base_note` says which file gave what)
 
 Names resolve like this: an existing path is read as is; a bare name such as "quick" is looked up
 as ./configs/quick.yaml, then <repository>/configs/quick.yaml beside the package, then the copy
@@ -48,7 +51,7 @@ import pydantic
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
-from evoloco.algorithms import ALGORITHMS, lookup
+from evoloco.algorithms import ALGORITHMS, EVOSAX_PREFIX, lookup
 from evoloco.controllers import ARCHITECTURES
 from evoloco.creature import QuadrupedSpec
 
@@ -67,17 +70,15 @@ class ConfigError(ValueError):
     """A config that cannot be used; the message names the key and what is allowed."""
 
 
-def _names(values: tuple[str, ...], allowed: tuple[str, ...], more: str = "") -> None:
+def _names(values: tuple[str, ...], allowed: tuple[str, ...]) -> None:
     """Raise ValueError unless `values` is a non-empty list of allowed names without repeats."""
     if not values:
-        raise ValueError(f"must be a non-empty list from {', '.join(allowed)}{more}")
+        raise ValueError(f"must be a non-empty list from {', '.join(allowed)}")
     for value in values:
-        if value not in allowed and not (more and value.startswith("evosax.")):
+        if value not in allowed:
             close = difflib.get_close_matches(value, allowed, n=1)
             hint = f" Did you mean '{close[0]}'?" if close else ""
-            raise ValueError(
-                f"unknown name {_show(value)}.{hint} Allowed: {', '.join(allowed)}{more}"
-            )
+            raise ValueError(f"unknown name {_show(value)}.{hint} Allowed: {', '.join(allowed)}")
     if len(set(values)) != len(values):
         raise ValueError("must be a list without repeats")
 
@@ -128,9 +129,14 @@ class StudyConfig(BaseModel):
     @field_validator("algorithms")
     @classmethod
     def _known_algorithms(cls, names: tuple[str, ...]) -> tuple[str, ...]:
-        _names(names, DEFAULT_ALGORITHMS, more=", evosax.<strategy>")
+        if not names:
+            raise ValueError(
+                f"must be a non-empty list of {', '.join(DEFAULT_ALGORITHMS)}, evosax.<strategy>"
+            )
         for name in names:
-            lookup(name)  # an evosax strategy that does not exist, or evosax missing
+            lookup(name)  # its error names every allowed name (or how to install evosax)
+        if len(set(names)) != len(names):
+            raise ValueError("must be a list without repeats")
         return names
 
 
@@ -355,8 +361,6 @@ def _options_model(options: type) -> type[BaseModel]:
 def _algorithm_options(name: str, given: Any) -> dict[str, Any]:
     """The options given for one algorithm, validated against lookup(name).options."""
     key = f"algorithms.{name}"
-    if name not in ALGORITHMS and not str(name).startswith("evosax."):
-        raise _unknown(key, ALGORITHMS, what="algorithm")
     try:
         options_type = lookup(name).options
     except (ValueError, ImportError) as err:
@@ -397,7 +401,9 @@ def _from_dict(data: dict[str, Any]) -> Config:
     """Validate plain YAML data (no sweep) into a Config."""
     for key in data:
         if key not in SECTIONS:
-            raise _unknown(key, (*SECTIONS, "sweep") if key != "sweep" else SECTIONS, "section")
+            raise _unknown(
+                key, (*SECTIONS, "sweep", "base") if key != "sweep" else SECTIONS, "section"
+            )
     given = data.get("algorithms")
     if given is not None and not isinstance(given, dict):
         raise ConfigError(
@@ -530,7 +536,9 @@ def _apply_override(data: dict[str, Any], parts: list[str], value: Any, text: st
         return
     if len(parts) == 1:
         raise ConfigError(f"override '{text}': name a key inside '{parts[0]}', e.g. {parts[0]}.x=1")
-    if parts[0] != "algorithms" and len(parts) > 2:
+    if parts[0] == "algorithms":
+        parts = _algorithm_key(parts, text)
+    if len(parts) > (3 if parts[0] == "algorithms" else 2):
         raise ConfigError(f"override '{text}': '{'.'.join(parts)}' is nested too deep")
     node = data
     for i, part in enumerate(parts[:-1]):
@@ -543,9 +551,96 @@ def _apply_override(data: dict[str, Any], parts: list[str], value: Any, text: st
     node[parts[-1]] = value
 
 
+def _algorithm_key(parts: list[str], text: str) -> list[str]:
+    """['algorithms', 'evosax', 'cma_es', 'std_init'] -> ['algorithms', 'evosax.cma_es',
+    'std_init']: an evosax strategy's name has a dot of its own."""
+    prefix = EVOSAX_PREFIX.rstrip(".")
+    if parts[1] != prefix:
+        return parts
+    if len(parts) == 2:
+        raise ConfigError(
+            f"override '{text}': name a strategy, e.g. algorithms.evosax.cma_es.std_init=0.3 "
+            "(algorithms.evosax.<strategy>.<option>)"
+        )
+    return [parts[0], f"{EVOSAX_PREFIX}{parts[2]}", *parts[3:]]
+
+
 def _plain_yaml(data: Any) -> Any:
     """YAML values as JSON values: dates as strings, keys as strings (a copy)."""
     return json.loads(json.dumps(data, default=str))
+
+
+def _base_path(base: Any, child: Path) -> Path:
+    """The file a config's `base:` names: a path (from the config's folder or the current one)
+    or a bare config name."""
+    if not isinstance(base, str) or not base.strip():
+        raise ConfigError(f"{child}: base must be a config name or file, got {_show(base)}")
+    beside = child.parent / Path(base).expanduser()
+    if beside.is_file():
+        return beside
+    try:
+        return resolve_config_path(base)
+    except ConfigError as err:
+        raise ConfigError(f"{child}: base: {err}") from None
+
+
+def config_chain(path: Path) -> list[tuple[Path, dict[str, Any]]]:
+    """[(path, its sections), (its base, its sections), ...]: a config file and the chain of
+    `base:` configs it names, each file's data without its `base` key."""
+    chain: list[tuple[Path, dict[str, Any]]] = []
+    while True:
+        if any(path.resolve() == p.resolve() for p, _ in chain):
+            names = " -> ".join(str(p) for p, _ in [*chain, (path, {})])
+            raise ConfigError(f"{chain[0][0]}: its base configs form a cycle: {names}")
+        data = _plain_yaml(read_yaml(path))
+        named = "base" in data
+        base = data.pop("base", None)
+        chain.append((path, data))
+        if not named:
+            return chain
+        path = _base_path(base, path)
+
+
+def _merged(under: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    """`over` merged into `under`: mappings key by key, any other value replaced."""
+    out = dict(under)
+    for key, value in over.items():
+        both = isinstance(value, dict) and isinstance(out.get(key), dict)
+        out[key] = _merged(out[key], value) if both else value
+    return out
+
+
+def _file_data(path: Path) -> dict[str, Any]:
+    """A config file's sections, with those it does not name from its base (recursively)."""
+    data: dict[str, Any] = {}
+    for _, sections in reversed(config_chain(path)):
+        data = _merged(data, sections)
+    return data
+
+
+def base_note(path_or_name: str | os.PathLike) -> str:
+    """Which file gave what of a config that names a base ("" for one without), e.g.
+    'my.yaml gives evolution.population; its base configs/quick.yaml gives creature,
+    evolution.generations, evolution.steps, study, run; built-in defaults for the rest'."""
+    chain = config_chain(resolve_config_path(path_or_name))
+    if len(chain) == 1:
+        return ""
+    given: dict[str, set[str]] = {}  # section -> its keys given so far
+    parts = []
+    for i, (path, data) in enumerate(chain):
+        own = []
+        for section in (*SECTIONS, "sweep"):
+            if section not in data:
+                continue
+            keys = data[section] if isinstance(data[section], dict) else {}
+            if sum(section in d for _, d in chain) == 1:  # the only file that names it
+                own.append(section)
+            else:
+                own += [f"{section}.{k}" for k in keys if k not in given.get(section, ())]
+            given.setdefault(section, set()).update(keys)
+        whose = f"{path}" if i == 0 else f"its base {path}"
+        parts.append(f"{whose} gives {', '.join(own) or 'nothing more'}")
+    return "; ".join(parts) + "; built-in defaults for the rest"
 
 
 def _load_data(
@@ -553,7 +648,7 @@ def _load_data(
 ) -> tuple[dict, dict, Path | None]:
     """(file data, file data with the overrides applied, resolved path)."""
     path = None if path_or_name is None else resolve_config_path(path_or_name)
-    file_data = {} if path is None else _plain_yaml(read_yaml(path))
+    file_data = {} if path is None else _file_data(path)
     data = _plain_yaml(file_data)
     for text in overrides:
         parts, value = parse_override(text)
@@ -661,11 +756,25 @@ def from_dict(data: dict[str, Any]) -> Config:
     return _from_dict(_plain_yaml(data))
 
 
+def _hash(data: dict[str, Any]) -> str:
+    return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()
+
+
 def config_hash(config: Config) -> str:
     """sha256 of everything that determines the results (all sections but `run`)."""
     d = to_dict(config)
     d.pop("run")
-    return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()
+    return _hash(d)
+
+
+def experiment_hash(config: Config) -> str:
+    """sha256 of everything that determines each generation's results: config_hash's less
+    evolution.generations (keys come from (seed, generation), so a run's first G generations do
+    not depend on how many follow)."""
+    d = to_dict(config)
+    d.pop("run")
+    d["evolution"].pop("generations")
+    return _hash(d)
 
 
 def replace(config: Config, **sections: dict[str, Any]) -> Config:

@@ -269,13 +269,3 @@ STRATEGIES: dict[str, AlgorithmEntry] = {
     name: AlgorithmEntry(_options_type(c), _maker(name, c)) for name, c in _CLASSES.items()
 }
 """The supported strategies by their evoloco names (without the "evosax." prefix)."""
-
-
-def lookup(name: str) -> AlgorithmEntry:
-    """The entry of strategy `name` ("cma_es", "open_es", ...); ValueError lists the names."""
-    if name not in STRATEGIES:
-        raise ValueError(
-            f"unknown evosax strategy {name!r}; allowed: "
-            + ", ".join(f"evosax.{s}" for s in STRATEGIES)
-        )
-    return STRATEGIES[name]

@@ -71,6 +71,17 @@ def _mean_sd(x: np.ndarray) -> tuple[float, float]:
     return mean, sd
 
 
+def partial_note(res: RunResults) -> str:
+    """For a stopped run's report, a first paragraph saying so ("" for a finished run)."""
+    if not res.partial:
+        return ""
+    gen, total = int(res.history["generation"][-1]), res.config.evolution.generations
+    return (
+        f"**Partial run**: what the checkpoint holds, generation {gen} of {total}; the run "
+        f"stopped before its end (`evoloco evolve --resume {res.run_dir}` continues it).\n\n"
+    )
+
+
 def summary_markdown(res: RunResults, replayed: np.ndarray | None = None) -> str:
     """algorithm x architecture: mean +- sd over seeds of the final best f1, failed simulations;
     with `replayed` (A, T, S), the best genomes' f1 replayed alone too."""
@@ -80,7 +91,8 @@ def summary_markdown(res: RunResults, replayed: np.ndarray | None = None) -> str
     e = res.config.evolution
     replay_head = " replayed mean | replayed max |" if replayed is not None else ""
     lines = [
-        f"Final best f1 (m), mean +- sd over {len(res.seeds)} seed(s); population "
+        partial_note(res)
+        + f"Final best f1 (m), mean +- sd over {len(res.seeds)} seed(s); population "
         f"{e.population}, {int(res.history['generation'][-1])} generations, {e.steps} steps. "
         "Failed: simulations that went non-finite, summed over generations and seeds."
         + (
@@ -196,7 +208,8 @@ def comparisons(res: RunResults) -> tuple[str, list[tables.Table]]:
     found = tables.comparison_tables(metrics)
     e = res.config.evolution
     head = (
-        f"## Comparisons over {len(res.seeds)} paired seed(s)\n\npopulation {e.population}, "
+        partial_note(res)
+        + f"## Comparisons over {len(res.seeds)} paired seed(s)\n\npopulation {e.population}, "
         f"{int(res.history['generation'][-1])} generations, {e.steps} steps. The chapter's own "
         "test is the first table (architectures against NNType0 on f1, section 3.5.1); the "
         "others are evoloco's, after the related papers (Teo & Abbass).\n\n"

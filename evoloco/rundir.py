@@ -4,8 +4,12 @@ Layout of a run directory (runs/<run.name or a timestamp>/):
 
     config.yaml         the resolved config (every value, defaults included)
     versions.json       python, jax, jaxlib, mujoco, mujoco-mjx, numpy, the device, evoloco's commit
-    checkpoint.npz      study state + history so far (every run.checkpoint_every generations, on
-                        Ctrl-C or SIGTERM, on run.stop_after, and at the end)
+    checkpoint.npz      study state + history so far + best genomes (every run.checkpoint_every
+                        generations, on Ctrl-C or SIGTERM, on run.stop_after, and at the end); a
+                        stopped run's report is made from it, marked partial
+    metrics.jsonl       one JSON line per chunk while the run goes (`metrics_record`): generation,
+                        seconds, and per algorithm/architecture best f1, front size, mean rates,
+                        failures; pandas.read_json(path, lines=True) reads it
     history.npz         every History field with axes (G, A, T, S[, N]) plus the axis labels;
                         written last of the results: its presence marks a finished run
     history.json        the per-experiment metrics of history.npz (fronts are in history.npz only)
@@ -24,8 +28,9 @@ Layout of a run directory (runs/<run.name or a timestamp>/):
                         directory each
 
 Every file is written whole or not at all (`atomic_write`: a uniquely named temporary file in the
-same folder, then a rename). One process at a time writes a run directory: `lock` (an flock on
-the directory itself, so a refused second writer changes nothing in it).
+same folder, then a rename), with the mode the umask gives any new file (0666 less the umask).
+One process at a time writes a run directory: `lock` (an flock on the directory itself, so a
+refused second writer changes nothing in it).
 """
 
 from __future__ import annotations
@@ -38,8 +43,9 @@ import fcntl
 import json
 import math
 import os
+import secrets
 import sys
-import tempfile
+import warnings
 import zipfile
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -64,6 +70,7 @@ TTEST = "ttest.md"
 GAIT = "gait.npz"
 PLOTS = "plots"
 SWEEP = "sweep.json"
+METRICS = "metrics.jsonl"
 CHECKPOINT_FORMAT = 1
 
 
@@ -81,11 +88,13 @@ def log(message: str) -> None:
 def atomic_write(path: Path, write: Callable[[IO[bytes]], Any]) -> None:
     """Call write(file) on a temporary file next to `path`, then rename it to `path`.
 
-    The temporary name is unique (tempfile), so concurrent writers never share one; on any error
-    it is removed and `path` is left as it was.
+    The temporary name is unique (random, created exclusively), so concurrent writers never share
+    one; it is created with mode 0666 less the umask, as any file the user makes, and the rename
+    keeps that mode. On any error it is removed and `path` is left as it was.
     """
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    tmp = path.parent / f".{path.name}.{secrets.token_hex(8)}.tmp"
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_CLOEXEC, 0o666)
     try:
         with os.fdopen(fd, "wb") as f:
             write(f)
@@ -190,8 +199,12 @@ def lock(run_dir: Path) -> Iterator[None]:
         os.close(fd)
 
 
+EXTENDABLE = ("evolution", "generations")  # the one experiment key a resume may change: up
+
+
 def load_run_config(run_dir: Path, overrides: list[str] = ()) -> Config:
-    """The config a run directory was made with, plus run.* overrides (nothing else may change)."""
+    """The config a run directory was made with, plus run.* overrides and evolution.generations
+    raised to extend the run (nothing else may change)."""
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
         raise RunDirError(f"run directory {run_dir} does not exist")
@@ -200,12 +213,20 @@ def load_run_config(run_dir: Path, overrides: list[str] = ()) -> Config:
         raise RunDirError(f"{run_dir} is not a run directory: it has no {CONFIG}")
     for text in overrides:
         parts, _ = config_mod.parse_override(text)
-        if parts[0] != "run":
+        if parts[0] != "run" and tuple(parts) != EXTENDABLE:
             raise config_mod.ConfigError(
-                f"--set {text}: only run.* settings may change when resuming "
-                f"(the rest of the config is fixed by {path})"
+                f"--set {text}: only run.* settings may change when resuming, and "
+                f"evolution.generations go up to extend the run (the rest of the config is fixed "
+                f"by {path})"
             )
-    return config_mod.load_config(path, overrides)  # errors in the file name the file
+    config = config_mod.load_config(path, overrides)  # errors in the file name the file
+    own = config_mod.load_config(path).evolution.generations
+    if config.evolution.generations < own:
+        raise config_mod.ConfigError(
+            f"evolution.generations = {config.evolution.generations}: a resumed run can only be "
+            f"extended ({run_dir} has evolution.generations = {own})"
+        )
+    return config
 
 
 def save_config(run_dir: Path, config: Config) -> None:
@@ -215,20 +236,29 @@ def save_config(run_dir: Path, config: Config) -> None:
 # ----------------------------------------------------------------------------- checkpoints
 
 
-def save_checkpoint(path: Path, state: Any, history: dict[str, np.ndarray], config: Config) -> None:
-    """State (any pytree with a `generation` leaf) and history so far, with what checks a resume."""
+def save_checkpoint(
+    path: Path,
+    state: Any,
+    history: dict[str, np.ndarray],
+    config: Config,
+    best: dict[str, np.ndarray] | None = None,
+) -> None:
+    """State (any pytree with a `generation` leaf) and history so far, with what checks a resume;
+    `best`: the best genomes so far (as save_results takes them), for a partial report."""
     leaves, treedef = jax.tree_util.tree_flatten(state)
     leaves = jax.device_get(leaves)
     meta = {
         "format": CHECKPOINT_FORMAT,
         "generation": int(np.asarray(state.generation)),
         "config_hash": config_mod.config_hash(config),
+        "experiment_hash": config_mod.experiment_hash(config),
         "treedef": str(treedef),
         "num_leaves": len(leaves),
         "history_fields": sorted(history),
     }
     arrays = {f"state/{i:05d}": np.asarray(leaf) for i, leaf in enumerate(leaves)}
     arrays.update({f"history/{k}": np.asarray(v) for k, v in history.items()})
+    arrays.update({f"best/{k}": np.asarray(v) for k, v in (best or {}).items()})
     arrays["meta"] = np.array(json.dumps(meta))
     write_npz(path, **arrays)
 
@@ -266,7 +296,12 @@ def load_checkpoint(
         raise
     except (KeyError, ValueError, TypeError) as err:
         raise refuse(f"its metadata is missing or corrupt ({err})") from None
-    expected_hash = config_mod.config_hash(config)
+    # experiment_hash leaves evolution.generations out (a run may be extended); checkpoints
+    # written before it existed have config_hash only
+    if "experiment_hash" in meta:
+        stored_hash, expected_hash = meta["experiment_hash"], config_mod.experiment_hash(config)
+    else:
+        expected_hash = config_mod.config_hash(config)
     if stored_hash != expected_hash:
         raise refuse(
             f"it was written for a different config (hash {stored_hash[:12]}, the run "
@@ -372,6 +407,7 @@ class RunResults:
     architectures: list[str]
     seeds: list[int]
     best: dict[str, np.ndarray] | None  # best_genomes.npz: omega, rho, delta, eta, distance
+    partial: bool = False  # a stopped run: what its checkpoint holds, not the final results
 
     def final_best(self) -> np.ndarray:
         """Final best f1 of every experiment as evolution recorded it, (A, T, S)."""
@@ -381,20 +417,18 @@ class RunResults:
 
 
 def load_results(run_dir: str | Path, config: Config | None = None) -> RunResults:
-    """A finished run's results; RunDirError if it is missing, unfinished or unreadable."""
+    """A finished run's results, or a stopped run's checkpoint (RunResults.partial);
+    RunDirError if there is neither or it is unreadable."""
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
         raise RunDirError(f"run directory {run_dir} does not exist")
     hist_path = run_dir / HISTORY
-    if not hist_path.is_file():
-        hint = (
-            " It has a checkpoint: the run stopped early; finish it with --resume first."
-            if (run_dir / CHECKPOINT).exists()
-            else ""
-        )
-        raise RunDirError(f"{run_dir} has no {HISTORY} (not a finished run).{hint}")
+    if not hist_path.is_file() and not (run_dir / CHECKPOINT).is_file():
+        raise RunDirError(f"{run_dir} has no {HISTORY} (not a finished run) and no {CHECKPOINT}")
     if config is None:
         config = load_run_config(run_dir)
+    if not hist_path.is_file():
+        return _load_partial(run_dir, config)
     try:
         data = read_npz(hist_path)
         best = read_npz(run_dir / BEST_GENOMES) if (run_dir / BEST_GENOMES).is_file() else None
@@ -411,6 +445,34 @@ def load_results(run_dir: str | Path, config: Config | None = None) -> RunResult
         architectures=[str(a) for a in axes.get("architectures", config.study.architectures)],
         seeds=[int(s) for s in axes.get("seeds", config.study.seeds)],
         best=best,
+    )
+
+
+def _load_partial(run_dir: Path, config: Config) -> RunResults:
+    """A stopped run as its checkpoint holds it: history so far and best genomes so far (None in
+    a checkpoint written before they were kept); the axes are the config's."""
+    path = run_dir / CHECKPOINT
+    try:
+        files = read_npz(path)
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as err:
+        raise RunDirError(
+            f"{run_dir} is not finished and its checkpoint cannot be read "
+            f"({type(err).__name__}: {err}); --resume would refuse it too"
+        ) from None
+    history = {k[len("history/") :]: v for k, v in files.items() if k.startswith("history/")}
+    best = {k[len("best/") :]: v for k, v in files.items() if k.startswith("best/")} or None
+    if not len(history.get("generation", ())):
+        raise RunDirError(f"{run_dir} is not finished and its checkpoint holds no generation yet")
+    s = config.study
+    return RunResults(
+        run_dir=run_dir,
+        config=config,
+        history=history,
+        algorithms=list(s.algorithms),
+        architectures=list(s.architectures),
+        seeds=list(s.seeds),
+        best=best,
+        partial=True,
     )
 
 
@@ -439,3 +501,70 @@ def is_sweep(path: Path) -> bool:
 
 def is_finished(run_dir: Path) -> bool:
     return (Path(run_dir) / HISTORY).is_file()
+
+
+def finished_generations(run_dir: Path) -> int:
+    """Generations of a finished run's saved results; 0 for a run that is not finished."""
+    try:
+        with np.load(Path(run_dir) / HISTORY, allow_pickle=False) as z:
+            return int(z["generation"][-1])
+    except (OSError, ValueError, EOFError, KeyError, IndexError, zipfile.BadZipFile):
+        return 0
+
+
+def unfinish(run_dir: Path) -> None:
+    """Mark a finished run as stopped (it is being extended): remove history.npz, the mark."""
+    (Path(run_dir) / HISTORY).unlink(missing_ok=True)
+
+
+# ----------------------------------------------------------------------------- live metrics
+
+
+def _finite(x: Any) -> float | None:
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+def metrics_record(
+    chunk: dict[str, np.ndarray],
+    algorithms: list[str],
+    architectures: list[str],
+    seconds: float,
+) -> dict[str, Any]:
+    """One line of metrics.jsonl for a chunk of history (fields with axes (n, A, T, S[, N])).
+
+    generation: the chunk's last; seconds: evolving time up to it; then per algorithm/architecture
+    (key "field/algorithm/architecture"), over the seeds at the chunk's last generation:
+    best_f1 (the largest), front_size (the mean number of non-dominated genomes), mean_delta and
+    mean_eta (means; null where an algorithm has no such rates), and failed (simulations that
+    failed in the chunk, summed over its generations and the seeds). NaN is written as null.
+    """
+    last = {k: np.asarray(v)[-1] for k, v in chunk.items()}
+    front_size = np.isfinite(last["front_distance"]).sum(axis=-1)  # (A, T, S)
+    failed = np.asarray(chunk["failed"]).sum(axis=0)  # (A, T, S)
+    record: dict[str, Any] = {"generation": int(last["generation"]), "seconds": round(seconds, 3)}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN seeds: null
+        for a, alg in enumerate(algorithms):
+            for t, arch in enumerate(architectures):
+                group = f"{alg}/{arch}"
+                record[f"best_f1/{group}"] = _finite(np.nanmax(last["best_distance"][a, t]))
+                record[f"front_size/{group}"] = float(np.mean(front_size[a, t]))
+                record[f"mean_delta/{group}"] = _finite(np.nanmean(last["mean_delta"][a, t]))
+                record[f"mean_eta/{group}"] = _finite(np.nanmean(last["mean_eta"][a, t]))
+                record[f"failed/{group}"] = int(failed[a, t].sum())
+    return record
+
+
+def read_metrics(run_dir: Path) -> list[dict[str, Any]]:
+    """The lines of metrics.jsonl ([] where there is none)."""
+    path = Path(run_dir) / METRICS
+    if not path.is_file():
+        return []
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+
+
+def write_metrics(run_dir: Path, records: list[dict[str, Any]]) -> None:
+    """metrics.jsonl, one compact JSON line per record, rewritten whole (atomic_write)."""
+    lines = "".join(json.dumps(r, allow_nan=False) + "\n" for r in records)
+    write_text(Path(run_dir) / METRICS, lines)

@@ -361,7 +361,7 @@ def _run(config: Config, run_dir: Path, resume: bool, stop: StopRequest | None, 
         state = _shared_start(state, abstract, on)
     start = int(np.asarray(state.generation)) if state is not None else 0
     total = config.evolution.generations
-    if resume and start >= total and rundir.is_finished(run_dir):
+    if resume and start >= total and rundir.finished_generations(run_dir) >= total:
         log(
             f"{run_dir} is already complete ({start} generations); nothing to do "
             f"(`evoloco report {run_dir}` and `evoloco render {run_dir}` remake its tables, "
@@ -389,7 +389,10 @@ def _run(config: Config, run_dir: Path, resume: bool, stop: StopRequest | None, 
                 if state is not None
                 else f"no checkpoint in {run_dir}: starting it from generation 0"
             )
-            rundir.save_config(run_dir, config)  # only run.* may have changed: record them
+            if state is not None and rundir.is_finished(run_dir) and start < total:
+                log(f"extending {run_dir} from {start} to {total} generations")
+                rundir.unfinish(run_dir)  # until the extension's results are saved
+            rundir.save_config(run_dir, config)  # run.*, generations may have changed
         else:
             rundir.create(config, versions(), run_dir)
             held.enter_context(rundir.lock(run_dir))
@@ -440,6 +443,9 @@ def _chunks(config, run_dir, study, compiled, state, history, plan, stop, own_si
     # The last consistent (state, history chunks) pair, always replaced in one assignment.
     # advance() donates its input state, so after a call starts only its result is valid.
     done: tuple[Any, tuple[dict, ...]] = (state, (history,) if history else ())
+    # metrics.jsonl: the lines up to this start (later ones came from chunks run again now)
+    metrics = [m for m in rundir.read_metrics(run_dir) if m["generation"] <= start]
+    seconds_before = metrics[-1]["seconds"] if metrics else 0.0
     t0 = time.time()
     signals = _SignalsToStop(stop) if own_signals else None
     stop.stoppable = True
@@ -452,10 +458,15 @@ def _chunks(config, run_dir, study, compiled, state, history, plan, stop, own_si
                 gen = int(np.asarray(new_state.generation))
                 bar.update(n)
                 bar.set_postfix_str(f"best f1 {_best_f1(chunk):.4f} m")
+                seconds = seconds_before + time.time() - t0
+                metrics.append(
+                    rundir.metrics_record(chunk, study.algorithms, study.architectures, seconds)
+                )
+                rundir.write_metrics(run_dir, metrics)
                 crossed = every > 0 and (gen // every) > ((gen - n) // every)
                 if stop.signum is not None or (crossed and gen < total):
                     done = (done[0], (_join(done[1]),))
-                    rundir.save_checkpoint(ckpt_path, done[0], done[1][0], config)
+                    _checkpoint(ckpt_path, done[0], done[1][0], config)
                 if stop.signum is not None:
                     raise Stopped(run_dir, gen, stop.signum)
     except KeyboardInterrupt:
@@ -464,19 +475,31 @@ def _chunks(config, run_dir, study, compiled, state, history, plan, stop, own_si
             log("stopped inside a device call: the checkpoint on disk stands")
             gen = rundir.checkpoint_generation(ckpt_path)
         else:
-            rundir.save_checkpoint(ckpt_path, state, _join(done[1]), config)
+            _checkpoint(ckpt_path, state, _join(done[1]), config)
             gen = int(np.asarray(state.generation))
         raise Stopped(run_dir, gen, stop.signum or signal.SIGINT) from None
     finally:
         stop.stoppable = False
     state, history = done[0], _join(done[1])
     gen = int(np.asarray(state.generation))
-    rundir.save_checkpoint(ckpt_path, state, history, config)
+    _checkpoint(ckpt_path, state, history, config)
     if gen < total:
         raise Stopped(run_dir, gen, None)
     log(f"evolved {gen - start} generations in {time.time() - t0:.1f} s")
     save_results(run_dir, study, state, history)
     return run_dir
+
+
+def _best(state: Any) -> dict[str, np.ndarray]:
+    """Best genome of every experiment: omega, rho, delta, eta (A, T, S, ...), distance (A, T, S)"""
+    genomes, distances = jax.device_get(study_mod.best_genomes(state))
+    best = {k: np.asarray(v) for k, v in genomes._asdict().items()}
+    return {**best, "distance": np.asarray(distances)}
+
+
+def _checkpoint(path: Path, state: Any, history: dict, config: Config) -> None:
+    """The checkpoint, with the best genomes so far (a stopped run's report replays them)."""
+    rundir.save_checkpoint(path, state, history, config, best=_best(state))
 
 
 def save_results(run_dir: Path, study: study_mod.Study, state: Any, history: dict) -> None:
@@ -486,6 +509,4 @@ def save_results(run_dir: Path, study: study_mod.Study, state: Any, history: dic
         "architectures": np.array(study.architectures),
         "seeds": np.array(study.seeds, dtype=np.int64),
     }
-    genomes, distances = jax.device_get(study_mod.best_genomes(state))
-    best = {k: np.asarray(v) for k, v in genomes._asdict().items()}
-    rundir.save_results(run_dir, axes, history, {**best, "distance": np.asarray(distances)})
+    rundir.save_results(run_dir, axes, history, _best(state))

@@ -375,7 +375,7 @@ def test_options_are_only_those_used():
 
 def test_lookup():
     assert al.lookup("pde") is al.ALGORITHMS["pde"]
-    with pytest.raises(ValueError, match="allowed: spann, pde, sde, weighted_sum"):
+    with pytest.raises(ValueError, match="Allowed: spann, pde, sde, weighted_sum"):
         al.lookup("nsga2")
 
 

@@ -94,7 +94,7 @@ def tree_digest(path):
 
 @pytest.fixture(scope="module")
 def reference(env, work):
-    proc = evoloco(["evolve", *TINY, "--name", "ref"], env, work)
+    proc = evoloco(["evolve", *TINY, "--name", "ref"], env, work, umask=0o022)
     ok(proc)
     return work / "runs" / "ref", proc
 
@@ -577,6 +577,157 @@ def test_resume_may_not_change_the_experiment(stopped, env, work):
     run = copies / "pristine"
     _refused(env, work, run, ["only run.*", "evolution.steps"], code=2,
              extra=["--set", "evolution.steps=5"])  # fmt: skip
+
+
+# ----------------------------------------------------------------------------- extend, look at
+
+
+def read_metrics(run):
+    """metrics.jsonl line by line (pandas.read_json(path, lines=True) too, where installed)."""
+    path = run / "metrics.jsonl"
+    lines = [json.loads(line) for line in path.read_text().splitlines()]
+    try:
+        import pandas
+    except ImportError:
+        return lines
+    table = pandas.read_json(path, lines=True)
+    assert list(table["generation"]) == [r["generation"] for r in lines]
+    return lines
+
+
+def without_seconds(lines):
+    return [{k: v for k, v in r.items() if k != "seconds"} for r in lines]
+
+
+def test_live_metrics_one_line_per_chunk(reference):
+    run, _ = reference
+    lines = read_metrics(run)
+    h = load_npz(run / "history.npz")
+    assert [r["generation"] for r in lines] == [2, 4, 6, 8]  # run.chunk = 2
+    assert all(0 < a["seconds"] <= b["seconds"] for a, b in zip(lines, lines[1:], strict=False))
+    for r in lines:
+        g = r["generation"] - 1  # its row in history.npz; the chunk is rows g - 1 and g
+        for a, alg in enumerate(["spann", "pde"]):
+            for t, arch in enumerate(["NNType0", "NNType3"]):
+                group = f"{alg}/{arch}"
+                assert r[f"best_f1/{group}"] == float(h["best_distance"][g, a, t].max())
+                sizes = [np.count_nonzero(~np.isnan(f)) for f in h["front_distance"][g, a, t]]
+                assert r[f"front_size/{group}"] == np.mean(sizes)
+                assert r[f"mean_delta/{group}"] == pytest.approx(h["mean_delta"][g, a, t].mean())
+                assert r[f"mean_eta/{group}"] == pytest.approx(h["mean_eta"][g, a, t].mean())
+                assert r[f"failed/{group}"] == int(h["failed"][g - 1 : g + 1, a, t].sum())
+
+
+def _modes(run):
+    return {str(p.relative_to(run)): p.stat().st_mode & 0o777 for p in sorted(run.rglob("*"))}
+
+
+@pytest.fixture(scope="module")
+def extended(reference, env, work):
+    """A finished run of 4 generations extended to the reference's 8, all under umask 077."""
+    four = [a if a != f"evolution.generations={GENERATIONS}" else "evolution.generations=4"
+            for a in TINY]  # fmt: skip
+    ok(evoloco(["evolve", *four, "--name", "ext"], env, work, umask=0o077))
+    run = work / "runs" / "ext"
+    assert list(load_npz(run / "history.npz")["generation"]) == [1, 2, 3, 4]
+    proc = ok(evoloco(["evolve", "--resume", run, "--generations", GENERATIONS], env, work,
+                      umask=0o077))  # fmt: skip
+    return run, proc
+
+
+def test_extending_a_finished_run_equals_an_unbroken_one(extended, reference):
+    run, proc = extended
+    assert f"extending {run} from 4 to {GENERATIONS} generations" in proc.stderr
+    assert_same_results(run, reference[0])
+    assert yaml.safe_load((run / "config.yaml").read_text())["evolution"]["generations"] == 8
+    assert f"{GENERATIONS} generations" in (run / "summary.md").read_text()
+    assert "Partial" not in (run / "summary.md").read_text()
+    assert without_seconds(read_metrics(run)) == without_seconds(read_metrics(reference[0]))
+
+
+def test_files_get_the_mode_the_umask_gives(extended, reference):
+    """Every file of a run directory (video included) is 0666 and every folder 0777, less the
+    umask, whatever wrote it (run files used to be 0600: a temporary file's mode)."""
+    for run, umask in ((reference[0], 0o022), (extended[0], 0o077)):
+        modes = _modes(run)
+        assert "best_gait.mp4" in modes and "plots/f1.png" in modes and "metrics.jsonl" in modes
+        for name, mode in modes.items():
+            want = (0o777 if (run / name).is_dir() else 0o666) & ~umask
+            assert mode == want, f"{run.name}/{name}: {oct(mode)}, umask {oct(umask)}"
+
+
+@pytest.fixture(scope="module")
+def stopped_short(reference, env, work):
+    """A run of 6 generations stopped at 4, from a config that takes the rest from its base."""
+    _write_tiny_config(work / "tiny_base.yaml", GENERATIONS)
+    (work / "tiny6.yaml").write_text(
+        "base: tiny_base.yaml\nevolution: {generations: 6}\nrun: {stop_after: 4}\n"
+    )
+    proc = ok(evoloco(["study", "tiny6.yaml", "--name", "short6", "--no-plots"], env, work))
+    run = work / "runs" / "short6"
+    assert not (run / "history.npz").exists()
+    copies = work / "short6_copies"
+    copies.mkdir()
+    shutil.copytree(run, copies / "pristine")
+    return run, proc, copies
+
+
+def test_a_run_says_which_defaults_its_base_gave(stopped_short):
+    run, proc, _ = stopped_short
+    (line,) = [ln for ln in proc.stderr.splitlines() if ln.startswith("evoloco: config: ")]
+    assert "tiny6.yaml gives evolution.generations, run.stop_after" in line, line
+    assert "its base tiny_base.yaml gives evolution.population" in line and "study" in line, line
+    saved = yaml.safe_load((run / "config.yaml").read_text())  # the whole merged config
+    assert saved["evolution"] == {"population": 8, "generations": 6, "steps": 20, "num_hidden": 15}
+    assert saved["study"]["algorithms"] == ["spann", "pde"] and "base" not in saved
+
+
+def test_report_of_a_stopped_run_is_marked_partial(stopped_short, env, work):
+    _, _, copies = stopped_short
+    run = copies / "report"
+    shutil.copytree(copies / "pristine", run)
+    proc = ok(evoloco(["report", run], env, work))
+    ck = load_npz(run / "checkpoint.npz")
+    assert list(ck["history/generation"]) == [1, 2, 3, 4]
+    for name in ("summary.md", "comparisons.md"):
+        text = (run / name).read_text()
+        assert text.startswith("**Partial run**") and "generation 4 of 6" in text, name
+    assert "**Partial run**" in proc.stdout
+    # the table holds what the checkpoint holds: the best f1 of generation 4
+    final = ck["history/best_distance"][-1]
+    row = next(ln for ln in (run / "summary.md").read_text().splitlines()
+               if ln.startswith("| pde | NNType3 |"))  # fmt: skip
+    assert f"| {final[1, 1].max():.4f} |" in row, row
+    # and the best genomes it kept, replayed
+    replayed = json.loads((run / "replayed.json").read_text())
+    assert [r["recorded"] for r in replayed] == [float(x) for x in final.ravel()]
+    assert (run / "plots" / "f1.png").is_file() and (run / "gait.npz").is_file()
+    assert not (run / "history.npz").exists()
+
+
+def test_extending_a_stopped_run_equals_an_unbroken_one(stopped_short, reference, env, work):
+    _, _, copies = stopped_short
+    run = copies / "extend"
+    shutil.copytree(copies / "pristine", run)
+    # a line the checkpoint does not cover, as a run killed after chunk 6 but before its
+    # checkpoint leaves it: the resume runs chunk 6 again and must not write it twice
+    lines = read_metrics(run)
+    assert [r["generation"] for r in lines] == [2, 4]
+    with open(run / "metrics.jsonl", "a") as f:
+        f.write(json.dumps({**lines[-1], "generation": 6}) + "\n")
+    ok(evoloco(["study", "--resume", run, "--generations", GENERATIONS, "--no-video",
+                "--no-plots"], env, work))  # fmt: skip
+    assert_same_results(run, reference[0])
+    assert without_seconds(read_metrics(run)) == without_seconds(read_metrics(reference[0]))
+
+
+def test_every_other_change_of_an_extended_run_is_refused(stopped_short, env, work):
+    _, _, copies = stopped_short
+    run = copies / "pristine"
+    _refused(env, work, run, ["can only be extended", "evolution.generations = 6"], code=2,
+             extra=["--generations", "5"])  # fmt: skip
+    _refused(env, work, run, ["only run.*", "evolution.population"], code=2,
+             extra=["--generations", "8", "--set", "evolution.population=9"])  # fmt: skip
 
 
 # ----------------------------------------------------------------------------- other commands

@@ -114,6 +114,124 @@ def test_yaml_round_trip_and_hash(tmp_path):
     assert cfg.config_hash(load_config(path, ["creature.friction=0.5"])) != cfg.config_hash(c)
 
 
+def test_experiment_hash_leaves_out_only_the_generations():
+    c = load_config("quick")
+    longer = load_config("quick", ["evolution.generations=99"])
+    assert cfg.experiment_hash(longer) == cfg.experiment_hash(c)
+    assert cfg.config_hash(longer) != cfg.config_hash(c)
+    for other in ("evolution.steps=7", "evolution.population=12", "study.seeds=[4]"):
+        assert cfg.experiment_hash(load_config("quick", [other])) != cfg.experiment_hash(c), other
+
+
+# ----------------------------------------------------------------------------- evosax, --set
+
+
+def test_set_an_evosax_strategy_option():
+    """The strategy's name has a dot: algorithms.evosax.cma_es.std_init, not evosax -> cma_es."""
+    pytest.importorskip("evosax")
+    from evoloco import algorithms
+
+    c = load_config(
+        "quick",
+        ["algorithms.evosax.cma_es.std_init=0.3", "study.algorithms=[spann,evosax.cma_es]"],
+    )
+    assert c.algorithms == {"evosax.cma_es": {"std_init": 0.3}}
+    options = algorithms.lookup("evosax.cma_es").options(**c.algorithms["evosax.cma_es"])
+    assert options.std_init == 0.3
+    whole = load_config("quick", ["algorithms.evosax.pgpe={std_init: 0.2, learning_rate: 0.1}"])
+    assert whole.algorithms == {"evosax.pgpe": {"std_init": 0.2, "learning_rate": 0.1}}
+    (point,) = load_sweep("quick", ["sweep.algorithms.evosax.cma_es.std_init=[0.4]"])
+    assert point[1].algorithms == {"evosax.cma_es": {"std_init": 0.4}}
+
+
+@pytest.mark.parametrize(
+    ("override", "words"),
+    [
+        ("algorithms.evosax.cmaes.std_init=0.3", ["algorithms.evosax.cmaes", "'evosax.cma_es'?"]),
+        ("algorithms.evosax.cma_es.stdinit=0.3", ["algorithms.evosax.cma_es.stdinit", "std_init"]),
+        ("algorithms.nsga2.x=1", ["algorithms.nsga2", "spann", "evosax.cma_es", "evosax.pgpe"]),
+        ("study.algorithms=[evosax.pso2]", ["study.algorithms", "'evosax.pso'?", "evosax.snes"]),
+        ("algorithms.evosax=1", ["algorithms.evosax.<strategy>.<option>"]),
+        ("algorithms.evosax.cma_es.std_init.x=1", ["nested too deep"]),
+    ],
+)
+def test_bad_evosax_keys_name_the_strategies(override, words):
+    pytest.importorskip("evosax")
+    with pytest.raises(ConfigError) as err:
+        load_config("quick", [override])
+    message = str(err.value)
+    assert "\n" not in message
+    for word in words:
+        assert word in message, message
+
+
+def test_without_evosax_the_error_says_how_to_install_it(monkeypatch):
+    monkeypatch.setitem(sys.modules, "evosax", None)  # `import evosax` fails as if not installed
+    monkeypatch.delitem(sys.modules, "evoloco.evosax_adapter", raising=False)
+    for override, name in (("study.algorithms=[spam]", "spam"), ("algorithms.nsga2.x=1", "nsga2")):
+        with pytest.raises(ConfigError) as err:
+            load_config("quick", [override])
+        message = str(err.value)
+        assert f"unknown algorithm '{name}'" in message and "spann" in message, message
+        assert "evosax.cma_es" not in message and "pip install -e '.[evosax]'" in message
+        assert "evoloco[evosax]" in message, message
+    with pytest.raises(ConfigError, match=r"needs evosax .*pip install -e '\.\[evosax\]'"):
+        load_config("quick", ["study.algorithms=[evosax.cma_es]"])
+
+
+# ----------------------------------------------------------------------------- base configs
+
+
+def test_a_config_takes_what_it_does_not_name_from_its_base(tmp_path):
+    path = tmp_path / "mine.yaml"
+    path.write_text("base: quick\nevolution: {population: 12}\nrun: {name: mine}\n")
+    got = load_config(path)
+    # the same config built the other way: quick with the file's keys as overrides
+    assert got == load_config("quick", ["evolution.population=12", "run.name=mine"])
+    assert got.evolution.steps == load_config("quick").evolution.steps != 500  # not built-in
+    note = cfg.base_note(path)
+    assert note.startswith(f"{path} gives evolution.population, run.name; its base ")
+    assert "quick.yaml gives creature, evolution.generations" in note and "study" in note
+    # a base named by a path from the config's own folder, which has a base of its own
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "sub" / "child.yaml").write_text("base: ../mine.yaml\nstudy: {seeds: [7]}\n")
+    child = load_config(tmp_path / "sub" / "child.yaml")
+    assert child == load_config("quick", ["evolution.population=12", "run.name=mine",
+                                          "study.seeds=[7]"])  # fmt: skip
+    assert cfg.base_note("quick") == ""
+
+
+def test_bad_bases_are_refused_in_one_line(tmp_path):
+    cases = {
+        "loop_a.yaml": ("base: loop_b.yaml\n", ["loop_a.yaml", "cycle", "loop_b.yaml"]),
+        "loop_b.yaml": ("base: loop_a.yaml\n", ["loop_b.yaml", "cycle"]),
+        "missing.yaml": ("base: no_such_base\n", ["missing.yaml", "no_such_base", "not found"]),
+        "number.yaml": ("base: 3\n", ["number.yaml", "base must be a config name"]),
+        "typo.yaml": ("bse: quick\n", ["bse", "Did you mean 'base'"]),
+    }
+    for name, (text, _) in cases.items():
+        (tmp_path / name).write_text(text)
+    for name, (_, words) in cases.items():
+        with pytest.raises(ConfigError) as err:
+            load_config(tmp_path / name)
+        message = str(err.value)
+        assert "\n" not in message
+        for word in words:
+            assert word in message, message
+
+
+def test_config_command_says_which_file_gave_what(tmp_path, capsys):
+    from evoloco import cli
+
+    path = tmp_path / "mine.yaml"
+    path.write_text("base: quick\nevolution: {population: 12}\n")
+    assert cli.main(["config", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith(f"# {path} gives evolution.population; its base ")
+    shown = yaml.safe_load(out)  # the full merged config
+    assert shown == cfg.to_dict(load_config("quick", ["evolution.population=12"]))
+
+
 def test_every_creature_field_is_settable():
     from evoloco.creature import QuadrupedSpec
 
@@ -364,7 +482,6 @@ def stopped_run(tmp_path, monkeypatch):
 RESUME_FLAGS = [
     # (flags, as the message shows them, the --set of the same key)
     (["--population", "16"], "--population 16", "evolution.population=16"),
-    (["--generations", "40"], "--generations 40", "evolution.generations=40"),
     (["--steps", "7"], "--steps 7", "evolution.steps=7"),
     (["--arch", "NNType1", "NNType2"], "--arch NNType1 NNType2", "study.architectures=[NNType1]"),
     (["--seeds", "4", "5"], "--seeds 4 5", "study.seeds=[4,5]"),
@@ -385,6 +502,19 @@ def test_resume_refuses_experiment_flags_like_set(stopped_run, capsys, flags, sh
         (line,) = err.splitlines()
         assert line.startswith("evoloco: error: ") and "only run.* settings" in line, line
         assert word in line, line
+    assert _digest(stopped_run) == before
+
+
+@pytest.mark.parametrize("argv", [["--generations", "10"], ["--set", "evolution.generations=10"]])
+def test_resume_may_extend_but_not_shorten_a_run(stopped_run, capsys, argv):
+    """quick has 15 generations: a resume may raise them (tests/test_cli.py runs one), not lower."""
+    from evoloco import cli
+
+    before = _digest(stopped_run)
+    assert cli.main(["evolve", "--resume", str(stopped_run), *argv]) == 2
+    (line,) = capsys.readouterr().err.splitlines()
+    assert "evolution.generations = 10: a resumed run can only be extended" in line, line
+    assert "evolution.generations = 15" in line, line
     assert _digest(stopped_run) == before
 
 
