@@ -27,7 +27,7 @@ from typing import NamedTuple
 import numpy as np
 import scipy.stats
 
-from evoloco import rundir, stats, tables
+from evoloco import report, rundir, stats, tables
 
 BEGIN = "<!-- reproduction.py: begin -->"
 END = "<!-- reproduction.py: end -->"
@@ -205,14 +205,39 @@ def load_run(path: str | Path) -> Run:
     )
 
 
-def with_replayed_f1(run: Run, replay_path: Path) -> Run:
-    """`run` with best_f1 replaced by the C replay's f1 (benchmarks/replay_c.py rows)."""
-    rows = json.loads(Path(replay_path).read_text())["rows"]
+class Replay(NamedTuple):
+    """Best genomes simulated again: rows {algorithm, architecture, seed, recorded, replayed}."""
+
+    how: str
+    path: Path
+    rows: list[dict]
+
+
+def replays(runs: Sequence[Run], replay_c: Sequence[Path]) -> list[tuple[Run | None, Replay]]:
+    """Each run's replayed.json (every best genome alone, on the run's device, by `evoloco
+    report`) and each benchmarks/replay_c.py result (plain MuJoCo in C, float64, on the CPU)."""
+    out = []
+    for run in runs:
+        path = run.path / report.REPLAYED
+        if path.is_file():
+            how = f"alone, by `evoloco report`, on the run's device ({run.device})"
+            out.append((run, Replay(how, path, json.loads(path.read_text()))))
+    for path in replay_c:
+        data = json.loads(Path(path).read_text())
+        run = next((r for r in runs if r.path == Path(data["run"])), None)
+        rows = [dict(r, recorded=r["recorded_f1"], replayed=r["c_f1"]) for r in data["rows"]]
+        how = f"in plain MuJoCo (C, float64), `{data['command']}`, {data['device']}"
+        out.append((run, Replay(how, Path(path), rows)))
+    return out
+
+
+def with_replayed_f1(run: Run, replay: Replay) -> Run:
+    """`run` with best_f1 replaced by the replayed f1."""
     f1 = np.full((len(run.algorithms), len(run.architectures), len(run.seeds)), np.nan)
-    for r in rows:
+    for r in replay.rows:
         i = run.algorithms.index(r["algorithm"]), run.architectures.index(r["architecture"])
-        f1[i + (run.seeds.index(r["seed"]),)] = r["c_f1"]
-    return run._replace(values={"best_f1": f1}, tables={}, files={"best_f1": replay_path})
+        f1[i + (run.seeds.index(r["seed"]),)] = r["replayed"]
+    return run._replace(values={"best_f1": f1}, tables={}, files={"best_f1": replay.path})
 
 
 # ----------------------------------------------------------------------------- comparisons
@@ -430,7 +455,8 @@ def front_rows(runs: Sequence[Run]) -> list[Row]:
         f1, f2 = run.values["front_f1"], run.values["front_f2"]
         zero = np.any(f2 == 0, axis=-1)  # (A, T, S): the front holds a 0-hidden controller
         best_f1 = np.where(np.isnan(f1), -np.inf, f1).max(axis=-1)
-        ratio = np.where(f2 == 0, f1, -np.inf).max(axis=-1)[zero] / best_f1[zero]
+        zero_f1 = np.where(f2 == 0, f1, -np.inf).max(axis=-1)  # its f1, -inf where none
+        ratio = zero_f1[zero] / best_f1[zero]
         archs = "/".join(a.removeprefix("NNType") for a in run.architectures)
         shares = ", ".join(
             f"{alg} "
@@ -438,13 +464,19 @@ def front_rows(runs: Sequence[Run]) -> list[Row]:
             + "%"
             for i, alg in enumerate(run.algorithms)
         )
+        by_arch = ", ".join(
+            f"{arch} {np.median(zero_f1[:, j][zero[:, j]]):.3f} m"
+            for j, arch in enumerate(run.architectures)
+            if zero[:, j].any()
+        )
         hidden = ", ".join(
             f"{alg} {np.nanmean(run.values['best_hidden'][i]):.1f}"
             for i, alg in enumerate(run.algorithms)
         )
         measured = (
             f"final fronts holding a controller with 0 hidden units (NNType{archs}): {shares}; "
-            f"its f1 over the front's best f1: median {np.median(ratio):.2f}; hidden units of the "
+            f"its f1, median over those fronts: {by_arch} ({np.median(ratio):.2f} of the front's "
+            f"best f1); hidden units of the "
             f"best-f1 controller, mean: {hidden} [{source(run, 'front_f2')}]"
         )
         out.append(Row("hidden units", claim, measured, "not testable"))
@@ -459,13 +491,17 @@ def rate_rows(runs: Sequence[Run]) -> list[Row]:
         "self-adaptation of crossover and mutation rates during optimization'; the chapter "
         "reports no trajectory."
     )
+    claim_all = claim + (
+        " Tested (issue 23's criterion): the population's mean delta and eta above 1e-3 at "
+        "every generation in more than 95% of the self-adaptive experiments."
+    )
     run_h = next((r for r in runs if r.history is not None), None)
     if run_h is None:
         measured = (
             "needs history.npz (population mean rates every generation) and the rates plot of "
             "issue 23 (not on main); none given"
         )
-        out.append(Row("rates over the generations (plotted)", claim, measured, "not testable"))
+        out.append(Row("rates over the generations (plotted)", claim_all, measured, "not testable"))
     else:
         parts = []
         gens = run_h.history["generation"]
@@ -480,9 +516,12 @@ def rate_rows(runs: Sequence[Run]) -> list[Row]:
         plot = run_h.path / rundir.PLOTS / "rates.png"
         shown = f"; plotted in `{plot}`" if plot.is_file() else "; no rates plot in the run"
         measured = "; ".join(parts) + f" [{source(run_h, 'delta')}]{shown}"
-        live = rates_alive(run_h)
-        verdict = "agrees" if live >= LIVE_SHARE else "disagrees: the rates die"
-        out.append(Row("rates over the generations (plotted)", claim, measured, verdict))
+        idx = [i for i, a in enumerate(run_h.algorithms) if a in SELF_ADAPTIVE]
+        delta, eta = (run_h.history[f"mean_{r}"][:, idx] for r in ("delta", "eta"))
+        live = float(np.mean(((delta > LIVE_RATE) & (eta > LIVE_RATE)).all(axis=0)))
+        measured += f"; both alive at every generation in {live:.0%} of self-adaptive experiments"
+        verdict = "agrees" if live > LIVE_SHARE else "disagrees: the rates die"
+        out.append(Row("rates over the generations (plotted)", claim_all, measured, verdict))
 
     claim_live = (
         claim + " Tested (issue 23's criterion): both rates above 1e-3 at the end in more than "
@@ -590,46 +629,55 @@ def findings_markdown(rows: Sequence[Row]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def replay_markdown(runs: Sequence[Run], replay_paths: Sequence[Path]) -> str:
-    """Per C replay: the share within 10%, the worst cases, the f1 findings on the C values."""
+def replay_markdown(runs: Sequence[Run], replay_c: Sequence[Path]) -> str:
+    """Per replay: the share within 10%, the worst cases, the f1 findings on the replayed
+    values; per run with a gait.npz, its best gait replayed alone."""
     parts = []
-    for path in replay_paths:
-        data = json.loads(Path(path).read_text())
-        run = next((r for r in runs if Path(data["run"]) == r.path), None)
-        rows = data["rows"]
-        rel = np.array([r["relative_difference"] for r in rows])
-        within = np.mean(np.abs(rel) <= REPLAY_TOLERANCE)
-        worst = sorted(rows, key=lambda r: -abs(r["relative_difference"]))[:5]
+    for run in runs:
+        if (run.path / rundir.GAIT).is_file():
+            gait = rundir.load_gait(run.path / rundir.GAIT)
+            xy = gait["torso_xy"]
+            parts.append(
+                f"`{run.path / rundir.GAIT}` ({run.device}): the best gait, {gait['algorithm']} "
+                f"{gait['architecture']} seed {int(gait['seed'])}, replayed alone goes "
+                f"{float(np.hypot(*(xy[-1] - xy[0]))):.4f} m; evolution recorded "
+                f"{float(gait['recorded_distance']):.4f} m.\n"
+            )
+    for run, replay in replays(runs, replay_c):
+        rows = replay.rows
+        recorded = np.array([r["recorded"] for r in rows])
+        again = np.array([r["replayed"] for r in rows])
+        rel = (again - recorded) / np.maximum(np.abs(recorded), 1e-12)
+        within = np.abs(rel) <= REPLAY_TOLERANCE
+        worst = np.argsort(-np.abs(rel))[:5]
         lines = [
-            f"`{path}` (`{data['command']}`, {data['device']}): the {len(rows)} best genomes of "
-            f"`{data['run']}` replayed in plain MuJoCo (C, float64), {data['steps']} steps.",
+            f"`{replay.path}`: {len(rows)} best genomes replayed {replay.how}.",
             "",
-            f"- within {REPLAY_TOLERANCE:.0%} of the recorded f1: {within:.1%} "
-            f"({int(np.sum(np.abs(rel) <= REPLAY_TOLERANCE))} of {len(rows)}); median |relative "
-            f"difference| {np.median(np.abs(rel)):.2g}; mean f1 recorded "
-            f"{np.mean([r['recorded_f1'] for r in rows]):.4f} m, in C "
-            f"{np.mean([r['c_f1'] for r in rows]):.4f} m.",
+            f"- within {REPLAY_TOLERANCE:.0%} of the recorded f1: {within.mean():.1%} "
+            f"({int(within.sum())} of {len(rows)}); median |relative difference| "
+            f"{np.median(np.abs(rel)):.2g}; mean f1 recorded {recorded.mean():.4f} m, replayed "
+            f"{again.mean():.4f} m.",
             "",
-            "| algorithm | architecture | seed | recorded f1 (m) | f1 in C (m) | difference |",
+            "| algorithm | architecture | seed | recorded f1 (m) | replayed f1 (m) | difference |",
             "|---|---|---|---|---|---|",
         ]
         lines += [
-            f"| {r['algorithm']} | {r['architecture']} | {r['seed']} | {r['recorded_f1']:.4f} | "
-            f"{r['c_f1']:.4f} | {r['relative_difference']:+.0%} |"
-            for r in worst
+            f"| {rows[i]['algorithm']} | {rows[i]['architecture']} | {rows[i]['seed']} | "
+            f"{recorded[i]:.4f} | {again[i]:.4f} | {rel[i]:+.0%} |"
+            for i in worst
         ]
         if run is not None and "best_f1" in run.values:
-            replayed = with_replayed_f1(run, Path(path))
+            replayed = with_replayed_f1(run, replay)
             lines += [
                 "",
-                "The f1 findings again, on the C values (the same seeds, the same tests):",
+                "The f1 findings again on the replayed values (the same seeds, the same tests):",
                 "",
-                "| finding | verdict, recorded f1 | verdict, f1 in C | measured in C |",
+                "| finding | verdict, recorded f1 | verdict, replayed f1 | measured, replayed |",
                 "|---|---|---|---|",
             ]
-            recorded = architecture_rows([run]) + spann_f1_rows([run])
-            again = architecture_rows([replayed]) + spann_f1_rows([replayed])
-            for a, b in zip(recorded, again, strict=True):
+            first = architecture_rows([run]) + spann_f1_rows([run])
+            second = architecture_rows([replayed]) + spann_f1_rows([replayed])
+            for a, b in zip(first, second, strict=True):
                 cells = (a.finding, a.verdict, b.verdict, b.measured)
                 lines.append("| " + " | ".join(_cell(c) for c in cells) + " |")
         parts.append("\n".join(lines) + "\n")
@@ -656,12 +704,9 @@ def document(runs: Sequence[Run], replay_paths: Sequence[Path]) -> str:
         "",
         findings_markdown(rows),
     ]
-    if replay_paths:
-        text += [
-            "### Numbers that hold on replay: the measurements",
-            "",
-            replay_markdown(runs, replay_paths),
-        ]
+    replayed = replay_markdown(runs, replay_paths)
+    if replayed:
+        text += ["### Replays of the best genomes", "", replayed]
     return "\n".join(text)
 
 
