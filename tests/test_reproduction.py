@@ -22,6 +22,7 @@ def synthetic_run(values, tables=None, path="synthetic"):
         seeds=SEEDS,
         population=30,
         generations=150,
+        steps=500,
         num_hidden=15,
         device="cpu x1",
         commit="0",
