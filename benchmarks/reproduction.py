@@ -5,8 +5,9 @@
 Each RUN_DIR is a run directory (or a committed report of one). Per-seed values come from what it
 holds, read through evoloco.rundir and evoloco.tables: history.npz (a finished run: every metric
 of tables.run_metrics and the self-adapted rates over the generations), else best_genomes.npz
-(best f1 and the best genomes' rates) and fronts.json (the final fronts' distinct points); where a
-directory has only its report, the numeric tables/*.csv (n, mean, sd, t, df, p). Every finding is
+(best f1 and the best genomes' rates), fronts.json (the final fronts' distinct points) and
+history.json (the per-generation fields without the fronts); where a directory has only its
+report, its tables/*.csv (numeric: n, mean, sd, t, df, p; or the older text form). Every finding is
 answered by the first RUN_DIR, in the order given, that holds its data, and its row names that
 directory and file. Each verdict ("agrees", "disagrees", "not testable") is computed from the
 paired t-tests of equation 3.3 (tables.paired, the run's own seeds, two-tailed alpha 0.05) or
@@ -187,6 +188,22 @@ def load_run(path: str | Path) -> Run:
             new.update(front_f1=f1, front_f2=f2)
             values.update(new)
             files.update(dict.fromkeys(new, path / rundir.FRONTS))
+        if (path / rundir.HISTORY_JSON).is_file():  # history.npz's per-experiment fields
+            data = json.loads((path / rundir.HISTORY_JSON).read_text())
+            history = {
+                k: np.array(v, dtype=np.float64)
+                for k, v in data.items()
+                if k not in ("axes", "layout")
+            }
+            generations = int(history["generation"][-1])
+            values["evaluations"] = tables.evaluations_to_fraction(
+                history["best_distance"],
+                history["num_survivors"],
+                config.evolution.population,
+                tables.COST_FRACTION,
+            )
+            values["delta"], values["eta"] = history["mean_delta"][-1], history["mean_eta"][-1]
+            files.update(dict.fromkeys(("evaluations", "delta", "eta"), path / rundir.HISTORY_JSON))
     found = _csv_tables(path / "tables", len(seeds))
     files.update({name: path / "tables" / f"{name}.csv" for name in found})
     return Run(
@@ -431,7 +448,7 @@ def front_rows(runs: Sequence[Run]) -> list[Row]:
         "threshold'. Tested: the non-dominated set (genomes, clones included) never fills the "
         "population, so every generation has room for children without thinning."
     )
-    run_h = next((r for r in runs if r.history is not None), None)
+    run_h = next((r for r in runs if r.history is not None and "front_distance" in r.history), None)
     if run_h is None:
         measured = "needs history.npz (genomes on the front every generation); none given"
         out.append(Row("elite leaves room for children", claim, measured, "not testable"))
@@ -500,7 +517,8 @@ def rate_rows(runs: Sequence[Run]) -> list[Row]:
     run_h = next((r for r in runs if r.history is not None), None)
     if run_h is None:
         measured = (
-            "needs history.npz (population mean rates every generation) and the rates plot of "
+            "needs history.npz or history.json (population mean rates every generation) and the "
+            "rates plot of "
             "issue 23 (not on main); none given"
         )
         out.append(Row("rates over the generations (plotted)", claim_all, measured, "not testable"))
@@ -533,7 +551,8 @@ def rate_rows(runs: Sequence[Run]) -> list[Row]:
     if run is None:
         out.append(Row("rates still adapting at the end", claim_live, "no data", "not testable"))
     else:
-        which = "population mean" if run.history is not None else "the best genome's"
+        best = run.files["eta"].name == rundir.BEST_GENOMES
+        which = "the best genome's" if best else "the population's mean"
         parts = []
         for i, alg in enumerate(run.algorithms):
             if alg in SELF_ADAPTIVE:

@@ -1,6 +1,8 @@
 """benchmarks.reproduction's verdicts against hand computations with scipy.stats.ttest_rel."""
 
 import json
+import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -150,3 +152,16 @@ def test_load_run_from_best_genomes_and_fronts(tmp_path):
     assert rp.rates_alive(run) == pytest.approx(4 / 8)
     bound = [r for r in rp.front_rows([run]) if r.finding == "front size <= H + 1"][0]
     assert bound.verdict == "disagrees: 2 fronts"  # sde seed 1: 3 distinct points, H + 1 = 2
+
+
+def test_history_json_gives_what_history_npz_gives(tmp_path):
+    """docs/quick_run (a finished run) read whole, and again without history.npz: best f1 from
+    best_genomes.npz, fronts from fronts.json, evaluations and rates from history.json."""
+    quick = Path(__file__).resolve().parent.parent / "docs" / "quick_run"
+    whole = rp.load_run(quick)
+    copy = tmp_path / "quick_run"
+    shutil.copytree(quick, copy, ignore=shutil.ignore_patterns(rundir.HISTORY, "tables"))
+    part = rp.load_run(copy)
+    assert part.generations == whole.generations and "front_distance" not in part.history
+    for name in ("best_f1", "best_hidden", "distinct_hidden", "evaluations", "delta", "eta"):
+        np.testing.assert_allclose(part.values[name], whole.values[name], rtol=1e-6)
