@@ -49,6 +49,22 @@ def _quiet_import_mjx():
     return module
 
 
+def _warp_deterministic() -> None:
+    """EVOLOCO_WARP_DETERMINISTIC=1: Warp's deterministic mode (RUN_TO_RUN: atomics ordered by
+    thread, so that contacts and constraint rows come in one order) for every Warp module.
+    It applies to modules built after it is set, so it is set before mujoco.mjx builds MuJoCo
+    Warp's; its cost and what it fixes on a GPU: benchmarks/NOTES.md (issue 20)."""
+    if os.environ.get("EVOLOCO_WARP_DETERMINISTIC", "0") in ("", "0"):
+        return
+    if importlib.util.find_spec("warp") is None:
+        return
+    warp = importlib.import_module("warp")
+    warp.config.deterministic = warp.DeterministicMode.RUN_TO_RUN
+    # records per thread and atomic site: the narrowphase writes up to 4 contacts per pair in a loop
+    warp.config.deterministic_max_records = 64
+
+
+_warp_deterministic()
 mjx = _quiet_import_mjx()
 
 NUM_SENSORS = 12
