@@ -18,9 +18,9 @@ case "$1" in
   a)
     bash benchmarks/gpu_warp.sh 2 || exit 1
     nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader | tee "$OUT/gpu.txt"
-    run step_breakdown 260 benchmarks.step_breakdown --batches 30,4800 --skip-mjx
-    run batch_spread 170 benchmarks.batch_spread
-    run latency 150 benchmarks.latency --variants warp,warp_fused --batches 30,4800 --steps 100
+    run step_breakdown 220 benchmarks.step_breakdown --batches 30,4800 --skip-mjx
+    run batch_spread 150 benchmarks.batch_spread
+    run latency 140 benchmarks.latency --variants warp,warp_fused --batches 30,4800 --steps 100
     ;;
   b)
     run batch_spread_det 260 benchmarks.batch_spread --deterministic --alone 4
