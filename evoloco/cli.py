@@ -360,8 +360,10 @@ def _run_and_report(
     run_dir = runner.run(config, run_dir, resume=resume, stop=stop)
     if finished:
         return run_dir
+    log("writing the report (tables, the best genomes replayed, plots)")
     report.write_report(run_dir, config=config, plots=config.run.plots)
     if config.run.video:
+        log("rendering the video of the best gait")
         try:
             log(f"video {render.render_run(run_dir, config=config)}")
         except render.RenderError as err:

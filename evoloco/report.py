@@ -25,15 +25,16 @@ sizes are known in advance:
 
 from __future__ import annotations
 
-import dataclasses
+import functools
 import math
 from pathlib import Path
 from typing import Any
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
-from evoloco import controllers, pareto, rollout, rundir, stats, tables
+from evoloco import controllers, pareto, programs, rollout, rundir, stats, tables
 from evoloco.config import Config
 from evoloco.creature import FOOT_NAMES, JOINT_NAMES, limb_name
 from evoloco.genome import Genome
@@ -371,12 +372,34 @@ def select_experiment(
 
 
 def _simulate(res: RunResults, index: tuple[int, int, int]) -> rollout.Trajectory:
-    """The best genome of experiment `index` simulated alone, with the run's physics."""
+    """The best genome of experiment `index` simulated alone, with the run's physics (what
+    rollout.simulate gives, through one compiled replay program per report)."""
     a, t, s = index
     g = Genome(*(jnp.asarray(res.best[k][a, t, s]) for k in Genome._fields))
-    arch = int(controllers.NNType[f"TYPE{res.architectures[t][-1]}"])
-    spec = res.config.creature
-    return rollout.simulate(g, arch, steps=res.config.evolution.steps, **dataclasses.asdict(spec))
+    rollout.check_genomes(g, batched=False)
+    arch = jnp.asarray(int(controllers.NNType[f"TYPE{res.architectures[t][-1]}"]), jnp.int32)
+    spec = rollout.concrete(res.config.creature)
+    phys = rollout.physics(spec, 1 if spec.impl == "warp" else None)
+    shapes = tuple((x.shape, x.dtype.name) for x in g)
+    replays = res.final_best().size  # every experiment's best, replayed by one program
+    return _replay_program(spec, res.config.evolution.steps, shapes, replays)(phys, g, arch)
+
+
+@functools.lru_cache(maxsize=4)
+def _replay_program(
+    spec: Any, steps: int, genome_shapes: tuple, replays: int
+) -> jax.stages.Compiled:
+    """rollout.trajectory compiled for one genome of `genome_shapes` ((shape, dtype) per field),
+    to be called `replays` times (its compile options: programs.cpu_options)."""
+    phys = rollout.physics(spec, 1 if spec.impl == "warp" else None)
+    g = Genome(*(jax.ShapeDtypeStruct(shape, dtype) for shape, dtype in genome_shapes))
+    arch = jax.ShapeDtypeStruct((), jnp.int32)
+    return programs.compile_program(
+        "the replay",
+        f"1 creature x {steps} steps, recorded",
+        lambda: rollout.trajectory.lower(phys, g, arch, steps, spec),
+        programs.cpu_options(replays * steps),
+    )
 
 
 def replay_gait(res: RunResults, index: tuple[int, int, int] | None = None) -> dict[str, Any]:

@@ -32,7 +32,7 @@ from jax.experimental import multihost_utils
 from tqdm import tqdm
 
 from evoloco import config as config_mod
-from evoloco import devices, rollout, rundir
+from evoloco import devices, programs, rollout, rundir
 from evoloco import study as study_mod
 from evoloco.config import Config
 from evoloco.rundir import log
@@ -372,13 +372,25 @@ def _run(config: Config, run_dir: Path, resume: bool, stop: StopRequest | None, 
     plan = chunk_plan(start, _stop_at(config, start), config.run.chunk)
 
     e, s = config.evolution, config.study
+    creatures = len(s.algorithms) * len(s.architectures) * len(s.seeds) * e.population
     log(
         f"compiling: {len(s.algorithms)} algorithm(s) x {len(s.architectures)} architecture(s) x "
         f"{len(s.seeds)} seed(s) x {e.population} genomes, {e.steps} steps"
     )
-    compiled = {f"{n} generations": study.advance.lower(abstract, n).compile() for n in set(plan)}
+    episodes = f"{creatures} creatures x {e.steps} steps"
+    options = _compile_options(config, plan)
+    compiled = {}
     if state is None:
-        compiled["generation 0"] = study.init.lower().compile()
+        compiled["generation 0"] = programs.compile_program(
+            "generation 0", f"evaluate {episodes}", study.init.lower, options[0]
+        )
+    for n in sorted(set(plan), reverse=True):
+        compiled[f"{n} generations"] = programs.compile_program(
+            f"{n} generations",
+            f"a scan of propose, evaluate {episodes}, accept",
+            lambda n=n: study.advance.lower(abstract, n),
+            options[n],
+        )
     max_batch = config.run.max_batch or rollout.default_max_batch()
     check_memory(compiled, config, max_batch)
 
@@ -405,6 +417,16 @@ def _run(config: Config, run_dir: Path, resume: bool, stop: StopRequest | None, 
         return _chunks(config, run_dir, study, compiled, state, history, plan, stop, own_signals)
 
 
+def _compile_options(config: Config, plan: list[int]) -> dict[int, Any]:
+    """{0: generation 0's, n: the n-generation chunk's} compile options, by the creature-steps
+    each simulates in this invocation (programs.cpu_options)."""
+    e, s = config.evolution, config.study
+    experiments = len(s.algorithms) * len(s.architectures) * len(s.seeds)
+    per_generation = experiments * e.population * e.steps
+    options = {n: programs.cpu_options(per_generation * n * plan.count(n)) for n in set(plan)}
+    return {**options, 0: programs.cpu_options(per_generation)}
+
+
 def _stop_at(config: Config, start: int) -> int:
     """The generation this invocation runs to: the end, or run.stop_after if it lies ahead."""
     total, stop_after = config.evolution.generations, config.run.stop_after
@@ -426,11 +448,15 @@ def _follow(config: Config, on: tuple) -> None:
 
     Its config must be process 0's (the same command; on a resume the run's config.yaml)."""
     study = study_mod.make_study(config, max_batch=config.run.max_batch, on=on)
-    state = _shared_start(None, jax.eval_shape(study.init), on)
-    state = study.init() if state is None else state
-    start = int(np.asarray(state.generation))
-    for n in chunk_plan(start, _stop_at(config, start), config.run.chunk):
-        state, _ = study.advance(state, n)
+    abstract = jax.eval_shape(study.init)
+    state = _shared_start(None, abstract, on)
+    start = int(np.asarray(state.generation)) if state is not None else 0
+    plan = chunk_plan(start, _stop_at(config, start), config.run.chunk)
+    options = _compile_options(config, plan)  # process 0's programs exactly
+    state = study.init.lower().compile(options[0])() if state is None else state
+    advance = {n: study.advance.lower(abstract, n).compile(options[n]) for n in set(plan)}
+    for n in plan:
+        state, _ = advance[n](state)
     jax.block_until_ready(state)
 
 

@@ -424,6 +424,23 @@ def test_resume_equals_one_uninterrupted_run_and_shows_progress(stopped, referen
     assert f"{GENERATIONS}/{GENERATIONS}" in tty and "best f1" in tty and "<" in tty, tty
 
 
+def test_programs_compile_in_sight_and_are_cached(reference, stopped):
+    """Each program is named with its shapes as it starts compiling, then comes its time and that
+    the compile cache keeps it; a second run of the same shapes takes them from the cache."""
+    first, again = reference[1].stderr.splitlines(), stopped[1].stderr.splitlines()
+    assert "evoloco: compiling generation 0 (evaluate 64 creatures x 20 steps)" in first, first
+    assert "evoloco: compiling the replay (1 creature x 20 steps, recorded)" in first, first
+
+    def compiled(lines, name):
+        return next(ln for ln in lines if ln.startswith(f"evoloco: compiled {name} in "))
+
+    for name in ("generation 0", "2 generations", "the replay"):
+        # from the cache where EVOLOCO_TEST_CACHE kept it from an earlier session, else kept in it
+        assert "compile cache" in compiled(first, name), first
+    for name in ("generation 0", "2 generations"):
+        assert compiled(again, name).endswith(", from the compile cache"), again
+
+
 def _signal_after_first_checkpoint(name, signum, env, work):
     """Start a tiny run, send `signum` once its first checkpoint exists: (run dir, exit, stderr)."""
     run = work / "runs" / name

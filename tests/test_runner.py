@@ -1,4 +1,5 @@
-"""The runner's memory estimate against sizes counted by hand, and its refusal line."""
+"""The runner's memory estimate against sizes counted by hand, and its refusal line; the compile
+options of its programs."""
 
 import functools
 import types
@@ -8,7 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from evoloco import runner
+from evoloco import programs, runner
 
 N = 1 << 18  # float32: 1 MiB per array
 
@@ -53,3 +54,16 @@ def test_check_memory_refuses_in_one_line(monkeypatch):
     assert "1.0 MiB is allowed by EVOLOCO_MEMORY_LIMIT" in line
     assert "run.max_batch, now 128 at once" in line and "population 30 x 2 experiments" in line
     assert np.isfinite(runner.program_bytes(compiled["generation 0"]))
+
+
+def test_cpu_compile_level_follows_the_work(monkeypatch):
+    monkeypatch.setenv("XLA_FLAGS", "--xla_force_host_platform_device_count=1")
+    brief, long = programs.cpu_options(programs.BRIEF_WORK), programs.cpu_options(10**9)
+    assert brief == {"xla_backend_optimization_level": 0}
+    assert long == {"xla_backend_optimization_level": 1}
+    x = jnp.linspace(0.0, 1.0, 64)
+    for options in (brief, long):  # XLA knows the option: a wrong name would raise here
+        out = jax.jit(jnp.sin).lower(x).compile(options)(x)
+        np.testing.assert_allclose(out, np.sin(np.linspace(0.0, 1.0, 64)), rtol=1e-6)
+    monkeypatch.setenv("XLA_FLAGS", "--xla_backend_optimization_level=3")
+    assert programs.cpu_options(1) is None  # the user's level wins

@@ -1,0 +1,78 @@
+"""Compiling the programs a run uses, ahead of time and in sight: one progress line per program
+(what it is, its shapes), then how long it took and whether JAX's persistent compile cache gave
+it (the CLI keeps that cache in ~/.cache/evoloco/jax, see evoloco.cli) or keeps it for next time.
+
+On the CPU, XLA's backend optimisation level (LLVM's) is lowered (benchmarks/NOTES.md, "Compile
+time"): a program that simulates many creature-steps in a run (generation 0, the chunks of
+generations) compiles at level 1, about a third faster than the default and its code as fast; one
+that simulates few (BRIEF_WORK or fewer: the report's replay, a short study) at level 0, 3-4x
+faster, its code 2x slower. The level changes rounding, so results are bit for bit those of the
+same level only; an XLA_FLAGS that sets --xla_backend_optimization_level wins.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable
+from typing import Any
+
+import jax
+
+from evoloco.rundir import log
+
+CACHE_HIT = "/jax/compilation_cache/cache_hits"
+CACHE_MISS = "/jax/compilation_cache/cache_misses"
+LEVEL = "xla_backend_optimization_level"
+LONG_LEVEL = 1  # about 35% less compile than the default, code as fast (CPU, 2 cores)
+BRIEF_LEVEL = 0  # compile 3-4x faster than the default, code 2x slower
+# At ~1,500 creature-steps/s (2 cores), level 0 saves ~15 s of compile and costs ~15 s of
+# simulation at 20,000 creature-steps.
+BRIEF_WORK = 20_000
+
+
+def cpu_options(creature_steps: int) -> dict[str, Any] | None:
+    """Compile options for a program that will simulate `creature_steps` (creatures x control
+    steps, over all its calls in this run): XLA's optimisation level on the CPU, BRIEF_LEVEL up
+    to BRIEF_WORK, else LONG_LEVEL; None on other backends or where XLA_FLAGS sets the level."""
+    if jax.default_backend() != "cpu" or LEVEL in os.environ.get("XLA_FLAGS", ""):
+        return None
+    return {LEVEL: BRIEF_LEVEL if creature_steps <= BRIEF_WORK else LONG_LEVEL}
+
+
+def compile_program(
+    name: str,
+    shapes: str,
+    lower: Callable[[], jax.stages.Lowered],
+    options: dict[str, Any] | None = None,
+) -> jax.stages.Compiled:
+    """lower().compile(options), with a line before ("compiling NAME (SHAPES)") and one after
+    (seconds taken; from the persistent cache, kept in it, or not cached)."""
+    log(f"compiling {name} ({shapes})")
+    events: list[str] = []
+
+    def listen(event: str, **_: Any) -> None:
+        if event in (CACHE_HIT, CACHE_MISS):
+            events.append(event)
+
+    start = time.perf_counter()
+    jax.monitoring.register_event_listener(listen)
+    try:
+        compiled = lower().compile(options)
+    finally:
+        jax.monitoring.unregister_event_listener(listen)
+    took = time.perf_counter() - start
+    log(f"compiled {name} in {took:.1f} s{cache_note(events)}")
+    return compiled
+
+
+def cache_note(events: list[str]) -> str:
+    """', from the compile cache', ', kept in the compile cache DIR for next time' or '' (not
+    cached: no cache, or a compile shorter than JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS).
+
+    `events`: the JAX monitoring events of the compile; JAX records CACHE_MISS as it writes."""
+    if CACHE_HIT in events:
+        return ", from the compile cache"
+    if CACHE_MISS in events:
+        return f", kept in the compile cache {jax.config.jax_compilation_cache_dir} for next time"
+    return ""
