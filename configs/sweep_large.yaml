@@ -1,4 +1,4 @@
-# Large-population sweep (SPEC section 6): the same SPANN study at populations from the thesis's
+# Large-population sweep: the same SPANN study at populations from the thesis's
 # 30 up to 30,000, one study (and run directory) per population, each on one accelerator.
 # The non-dominated set stays at most H + 1 = 16 wide, so large populations mostly add children.
 #

@@ -9,7 +9,7 @@
 #   evoloco study thesis
 #   evoloco study --resume runs/thesis  # after Ctrl-C or a lost machine: identical results
 #   evoloco study thesis --set study.algorithms=[spann]
-creature: {}            # QuadrupedSpec defaults (SPEC section 1); e.g. creature.friction: 1.0
+creature: {}            # QuadrupedSpec defaults (evoloco/creature.py); e.g. creature.friction: 1.0
 evolution:
   population: 30
   generations: 1000

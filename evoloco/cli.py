@@ -206,7 +206,7 @@ examples:
         "render",
         help="video of the best controllers of a run",
         description="""\
-Render a video of the best gait of a run (MuJoCo offscreen: EGL or OSMesa; see the README). With
+Render a video of the best gait of a run (MuJoCo offscreen: EGL or OSMesa; docs/runs.md). With
 --algorithm/--arch/--seed, the best gait among the matching experiments; with --each-arch, one
 video per architecture. Writes RUN_DIR/best_gait.mp4 (or a GIF without an H.264 encoder).
 
@@ -367,7 +367,7 @@ def _run_and_report(
         try:
             log(f"video {render.render_run(run_dir, config=config)}")
         except render.RenderError as err:
-            log(f"warning: no video: {err}")
+            log(f"warning: no video: {err}; `evoloco render {run_dir}` makes it later")
     print(report.summary_text(run_dir))
     return run_dir
 

@@ -18,7 +18,7 @@ Layout of a run directory (runs/<run.name or a timestamp>/):
     fronts.json         final non-dominated set (f1 distance, f2 hidden units) of every experiment
     summary.md          algorithm x architecture: mean +- sd of final best f1, failed simulations,
                         and the best f1 replayed alone (evoloco.report)
-    ttest.md            paired t-tests of every architecture against NNType0 (SPEC section 5)
+    ttest.md            paired t-tests of every architecture against NNType0 (thesis 3.5.1)
     comparisons.md      every comparison (evoloco.tables) and the related papers' findings checked
     tables/*.csv        the tables of comparisons.md
     gait.npz            the replayed best gait: qpos, sensors, ctrl, torso_xy, control dt

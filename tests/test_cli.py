@@ -470,6 +470,7 @@ def test_ctrl_c_writes_a_checkpoint_and_resume_completes(reference, env, work):
     no_gl = dict(env, MUJOCO_GL="no_such_backend")
     proc = ok(evoloco(["evolve", "--resume", run, "--set", "run.video=true"], no_gl, work))
     assert "warning: no video" in proc.stderr and "apt-get install" in proc.stderr
+    assert f"`evoloco render {run}` makes it later" in proc.stderr
     assert not list(run.glob("*.mp4")) and not list(run.glob("*.gif"))
     assert_same_results(run, reference[0])
 
