@@ -7,12 +7,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+import scipy.stats
 
 evosax = pytest.importorskip("evosax")
 import optax  # noqa: E402
 from evosax.algorithms import CMA_ES, PGPE, DifferentialEvolution, Open_ES  # noqa: E402
 
-from evoloco import algorithms, genome, rollout, study  # noqa: E402
+from evoloco import algorithms, genome, rollout, study, tables  # noqa: E402
 from evoloco.config import ConfigError, load_config  # noqa: E402
 from evoloco.evosax_adapter import INIT_KEY, STRATEGIES  # noqa: E402
 
@@ -267,3 +268,30 @@ def test_study_history_and_best_genomes_cover_both_algorithms(mixed):
     assert np.isnan(np.asarray(h1.mean_delta)[0, 1]).all()  # evosax: no delta
     assert np.isfinite(np.asarray(h1.mean_delta)[0, 0]).all()  # SPANN's self-adapted delta
     assert genomes.omega.shape[:3] == (2, len(ARCHS), len(SEEDS))
+
+
+def test_cost_section_tests_spann_against_an_evosax_strategy(mixed):
+    """comparisons.md's cost side (table and known results) covers evosax.cma_es: evaluations
+    to 90% of the final best f1, counted by hand from the history (CMA-ES keeps no survivors,
+    so every generation costs POP), tested with scipy's paired t-test."""
+    _, s, _, _, _, h1, h2 = mixed
+    history = {k: np.concatenate([np.asarray(a), np.asarray(b)]) for k, a, b in zip(
+        study.History._fields, h1, h2, strict=True)}  # fmt: skip
+    m = tables.run_metrics(history, s.algorithms, s.architectures, s.seeds, POP)
+    cma = s.algorithms.index("evosax.cma_es")
+    best = history["best_distance"]  # (G, A, T, S)
+    for t in range(len(ARCHS)):
+        for i in range(len(SEEDS)):
+            reached = int(np.argmax(best[:, cma, t, i] >= 0.9 * best[-1, cma, t, i]))
+            assert m.evaluations[cma, t, i] == POP + POP * (reached + 1)
+    table = tables.cost_table(m)
+    rows = {(r[0], r[1]): r for r in table.rows}
+    data = {(r[0], r[1]): r for r in table.data}
+    for arch in ARCHS:
+        assert rows[(arch, "evosax.cma_es")][3] != "-"
+        t = ARCHS.index(arch)
+        ref = scipy.stats.ttest_rel(m.evaluations[0, t], m.evaluations[cma, t])
+        np.testing.assert_allclose(data[(arch, "evosax.cma_es")][5], ref.statistic, rtol=1e-9)
+    text = tables.known_results(m)
+    assert "not tested" not in text
+    assert text.count("SPANN cheaper than evosax.cma_es") == len(ARCHS)
