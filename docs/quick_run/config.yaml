@@ -22,12 +22,13 @@ creature:
   tolerance: 1.0e-08
   cone: pyramidal
   impl: jax
-evolution: {population: 30, generations: 15, steps: 100, num_hidden: 15}
+evolution: {population: 30, generations: 15, steps: 100, num_hidden: 15, evaluations: 1,
+  aggregate: mean}
 study:
   seeds: [0, 1]
   architectures: [NNType0, NNType3]
   algorithms: [spann]
 algorithms: {}
-run: {out_dir: /tmp/readme_work/runs, name: null, chunk: 5, max_batch: null, devices: null,
-  checkpoint_every: 10, stop_after: null, video: true, plots: true, progress: true,
-  video_width: 640, video_height: 480, fps: 30}
+run: {out_dir: runs, name: null, chunk: 5, max_batch: null, devices: null, checkpoint_every: 10,
+  stop_after: null, video: true, plots: true, progress: true, video_width: 640, video_height: 480,
+  fps: 30}
