@@ -12,19 +12,16 @@ writes), and the last checkpoint stands.
 
 Importing this module keeps OpenGL out of the process and sets up the compile cache (both must
 happen before mujoco and jax are imported), so it is the program's entry point, not a library.
+It parses the command line before JAX and MuJoCo load (the commands live in evoloco.commands,
+which imports them: about 4 s), so --help and usage errors answer at once.
 """
 
 from __future__ import annotations
 
 import argparse
 import functools
-import json
 import os
-import signal
-import subprocess
 import sys
-import threading
-from collections.abc import Callable
 from pathlib import Path
 
 
@@ -57,13 +54,6 @@ def _persistent_compile_cache() -> None:
 
 _isolate_gl()
 _persistent_compile_cache()
-
-from evoloco import config as config_mod  # noqa: E402 - after the environment above
-from evoloco import devices, render, report, rundir, runner  # noqa: E402
-from evoloco.config import ConfigError  # noqa: E402
-from evoloco.rundir import log  # noqa: E402
-
-EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130  # SIGTERM: 143
 
 MAIN_HELP = """\
 Evolve quadruped locomotion controllers on MuJoCo MJX (Teo 2003, chapter 3, rebuilt in JAX).
@@ -268,357 +258,19 @@ examples:
     return parser
 
 
-# ----------------------------------------------------------------------------- commands
-
-
-def _error(message: str) -> None:
-    print(f"evoloco: error: {message}", file=sys.stderr)
-
-
-def _run_overrides(args: argparse.Namespace) -> list[str]:
-    out = []
-    if args.name is not None:
-        out.append(f"run.name={json.dumps(args.name)}")
-    if args.out_dir is not None:
-        out.append(f"run.out_dir={json.dumps(args.out_dir)}")
-    if args.no_video:
-        out.append("run.video=false")
-    if args.no_plots:
-        out.append("run.plots=false")
-    if args.no_progress:
-        out.append("run.progress=false")
-    return out + list(args.overrides)
-
-
-# `evolve` flags that set a key of the experiment (refused on --resume, like --set of the key)
-EXPERIMENT_FLAGS = {
-    "algorithm": "study.algorithms",
-    "arch": "study.architectures",
-    "seeds": "study.seeds",
-    "population": "evolution.population",
-    "generations": "evolution.generations",
-    "steps": "evolution.steps",
-}
-
-
-RUN_PLACE = ("run.name", "run.out_dir")  # where a new run goes: fixed for a resumed one
-
-
-def _given(args: argparse.Namespace, flags: list[str]) -> list[tuple[str, object]]:
-    """(flag, value) of the flags given on the command line, in order."""
-    return [(f, getattr(args, f)) for f in flags if getattr(args, f, None) is not None]
-
-
-def _flag_text(flag: str, value: object) -> str:
-    shown = " ".join(map(str, value)) if isinstance(value, list) else value
-    return f"--{flag.replace('_', '-')} {shown}"
-
-
-def _resume(args: argparse.Namespace, stop: runner.StopRequest) -> int:
-    run_dir = Path(args.resume)
-    fixed = _given(args, [f for f in EXPERIMENT_FLAGS if f != "generations"])
-    if fixed:
-        raise config_mod.ConfigError(
-            f"{_flag_text(*fixed[0])}: only run.* settings may change when resuming "
-            f"({run_dir} keeps the config it was started with)"
-        )
-    moved = [_flag_text(f, v) for f, v in _given(args, ["name", "out_dir"])] + [
-        f"--set {o}" for o in args.overrides if o.partition("=")[0].strip() in RUN_PLACE
-    ]
-    if moved:
-        raise config_mod.ConfigError(
-            f"{moved[0]}: a resumed run stays in {run_dir} (run.name and run.out_dir place a "
-            "new run)"
-        )
-    overrides = _generations_override(args) + _run_overrides(args)
-    if rundir.is_sweep(run_dir):
-        return _run_sweep_dir(run_dir, overrides, stop)
-    config = rundir.load_run_config(run_dir, overrides)
-    _run_and_report(config, stop, run_dir, resume=True)
-    return EXIT_OK
-
-
-def _generations_override(args: argparse.Namespace) -> list[str]:
-    return [] if args.generations is None else [f"evolution.generations={args.generations}"]
-
-
-def _log_base(config: str) -> None:
-    """Say which file gave what, for a config that names a `base`."""
-    note = config_mod.base_note(config)
-    if note:
-        log(f"config: {note}")
-
-
-def _run_and_report(
-    config: config_mod.Config,
-    stop: runner.StopRequest,
-    run_dir: Path | None = None,
-    resume: bool = False,
-) -> Path:
-    """run -> report -> video -> summary on stdout (a resume of a finished run: nothing)."""
-    finished = resume and rundir.finished_generations(run_dir) >= config.evolution.generations
-    run_dir = runner.run(config, run_dir, resume=resume, stop=stop)
-    if finished:
-        return run_dir
-    log("writing the report (tables, the best genomes replayed, plots)")
-    report.write_report(run_dir, config=config, plots=config.run.plots)
-    if config.run.video:
-        log("rendering the video of the best gait")
-        try:
-            log(f"video {render.render_run(run_dir, config=config)}")
-        except render.RenderError as err:
-            log(f"warning: no video: {err}; `evoloco render {run_dir}` makes it later")
-    print(report.summary_text(run_dir))
-    return run_dir
-
-
-def cmd_evolve(args: argparse.Namespace, stop: runner.StopRequest) -> int:
-    if args.resume:
-        return _resume(args, stop)
-    given = _given(args, list(EXPERIMENT_FLAGS))
-    shortcuts = [f"{EXPERIMENT_FLAGS[flag]}={json.dumps(value)}" for flag, value in given]
-    config = config_mod.load_config(args.config, shortcuts + _run_overrides(args))
-    _log_base(args.config)
-    _run_and_report(config, stop)
-    return EXIT_OK
-
-
-def cmd_study(args: argparse.Namespace, stop: runner.StopRequest) -> int:
-    if args.resume:
-        if args.config:
-            raise ConfigError(
-                "give either CONFIG or --resume RUN_DIR, not both (a resumed run keeps its config)"
-            )
-        return _resume(args, stop)
-    if not args.config:
-        raise ConfigError("study needs a CONFIG (e.g. thesis) or --resume RUN_DIR")
-    points = config_mod.load_sweep(args.config, _generations_override(args) + _run_overrides(args))
-    _log_base(args.config)
-    if len(points) == 1 and points[0][0] == "":
-        _run_and_report(points[0][1], stop)
-        return EXIT_OK
-    # A sweep: runs/<name>/<label>/ per point; every directory is made before the first runs.
-    first = points[0][1]
-    parent_cfg = config_mod.replace(first, run={"name": first.run.name or Path(args.config).stem})
-    parent = rundir.new_run_dir(parent_cfg)
-    parent.mkdir(parents=True)
-    labels = []
-    info = runner.versions()
-    for label, cfg in points:
-        cfg = config_mod.replace(cfg, run={"out_dir": str(parent), "name": label})
-        rundir.create(cfg, info, parent / label)
-        labels.append(label)
-    rundir.save_sweep(parent, labels)
-    log(f"sweep of {len(labels)} studies in {parent}")
-    return _run_sweep_dir(parent, [], stop)
-
-
-def _run_sweep_dir(parent: Path, overrides: list[str], stop: runner.StopRequest) -> int:
-    labels = rundir.sweep_points(parent)
-    for i, label in enumerate(labels):
-        run_dir = parent / label
-        config = rundir.load_run_config(run_dir, overrides)
-        if rundir.finished_generations(run_dir) >= config.evolution.generations:
-            log(f"[{i + 1}/{len(labels)}] {label}: complete")
-            continue
-        log(f"[{i + 1}/{len(labels)}] {label}")
-        try:
-            _run_and_report(config, stop, run_dir, resume=True)
-        except runner.Stopped as stopped:
-            stopped.run_dir = parent
-            raise
-    return EXIT_OK
-
-
-def cmd_report(args: argparse.Namespace) -> int:
-    written = report.write_report(args.run_dir, plots=not args.no_plots)
-    for path in written:
-        print(path)
-    print()
-    print(report.summary_text(args.run_dir))
-    return EXIT_OK
-
-
-def cmd_render(args: argparse.Namespace) -> int:
-    common = dict(width=args.width, height=args.height, fps=args.fps, fmt=args.format)
-    if args.each_arch:
-        if args.arch or args.output:
-            raise render.RenderError(
-                "--each-arch writes one file per architecture: drop --arch and --output"
-            )
-        res = rundir.load_results(args.run_dir)
-        for arch in res.architectures:
-            path = render.render_run(
-                args.run_dir,
-                res.config,
-                algorithm=args.algorithm,
-                architecture=arch,
-                seed=args.seed,
-                **common,
-            )
-            print(path)
-        return EXIT_OK
-    path = render.render_run(
-        args.run_dir,
-        algorithm=args.algorithm,
-        architecture=args.arch,
-        seed=args.seed,
-        out=args.output,
-        **common,
-    )
-    print(path)
-    return EXIT_OK
-
-
-def benchmark_dirs() -> list[Path]:
-    """Where `evoloco bench` looks: the benchmarks/ folder of the checkout in the current
-    directory, then of the checkout this package is installed from (editable installs)."""
-    here = Path(__file__).resolve().parent
-    return [Path.cwd() / "benchmarks", here.parent / "benchmarks"]
-
-
-def cmd_bench(args: argparse.Namespace) -> int:
-    """Run benchmarks/NAME.py of a source checkout as `python -m benchmarks.NAME ARGS...`.
-
-    Benchmarks belong to the repository (their results are committed beside them), so they run
-    from a checkout, not from an installed wheel.
-    """
-    scripts: dict[str, Path] = {}
-    for folder in reversed(benchmark_dirs()):
-        if folder.is_dir():
-            scripts.update({p.stem: p for p in folder.glob("*.py") if not p.name.startswith("_")})
-    if not args.name:
-        if not scripts:
-            _error(
-                "no benchmark scripts found in "
-                + " or ".join(map(str, benchmark_dirs()))
-                + "; benchmarks run from a source checkout of evoloco (cd into it)"
-            )
-            return EXIT_FAILED
-        print("benchmarks (evoloco bench NAME [ARGS...]):")
-        for name, path in sorted(scripts.items()):
-            print(f"  {name:20s} {path}")
-        return EXIT_OK
-    name = args.name[:-3] if args.name.endswith(".py") else args.name
-    if name not in scripts:
-        known = ", ".join(sorted(scripts)) or "(none: run from a source checkout of evoloco)"
-        _error(f"unknown benchmark '{args.name}'; known: {known}")
-        return EXIT_USAGE
-    root = scripts[name].parent.parent
-    try:
-        command = [sys.executable, "-m", f"benchmarks.{name}", *args.args]
-        return subprocess.call(command, cwd=root)
-    except KeyboardInterrupt:
-        return EXIT_INTERRUPTED
-
-
-def cmd_config(args: argparse.Namespace) -> int:
-    if args.list:
-        for name in config_mod.available_configs():
-            print(name)
-        return EXIT_OK
-    points = config_mod.load_sweep(args.config, args.overrides)
-    note = config_mod.base_note(args.config)
-    if note:
-        print(f"# {note}")
-    for label, cfg in points:
-        if label:
-            print(f"# sweep point {label}")
-        print(config_mod.to_yaml(cfg), end="")
-        print(f"# config hash {config_mod.config_hash(cfg)}")
-    return EXIT_OK
-
-
-def _print_versions() -> int:
-    print(rundir.to_json(runner.versions()))
-    return EXIT_OK
-
-
-COMMANDS = {
-    "evolve": cmd_evolve,
-    "study": cmd_study,
-    "report": cmd_report,
-    "render": cmd_render,
-    "bench": cmd_bench,
-    "config": cmd_config,
-}
-RUNS = ("evolve", "study")  # the commands that take a StopRequest
-
-
-def _in_worker(command: Callable[[], int], stop: runner.StopRequest) -> int:
-    """Run `command` in a worker thread; the main thread handles SIGINT and SIGTERM meanwhile.
-
-    A first signal while generations run requests a stop after the chunk (`stop`); any other
-    signal exits at once with 130 (SIGINT) or 143 (SIGTERM).
-    """
-    outcome: dict[str, object] = {}
-
-    def work() -> None:
-        try:
-            outcome["code"] = command()
-        except BaseException as err:  # handed to the main thread
-            outcome["error"] = err
-
-    def on_signal(signum: int, frame: object) -> None:
-        name = runner.signal_name(signum)
-        if stop.stoppable and stop.signum is None:
-            stop.request(signum)
-            log(f"{name}: stopping after this chunk and writing a checkpoint ({name} again: now)")
-            return
-        log(f"{name}: stopped at once; files already written are whole, the last checkpoint stands")
-        sys.stdout.flush()
-        sys.stderr.flush()
-        os._exit(runner.SIGNAL_EXIT[signum])
-
-    previous = {sig: signal.signal(sig, on_signal) for sig in runner.SIGNAL_EXIT}
-    worker = threading.Thread(target=work, name="evoloco-command", daemon=True)
-    try:
-        worker.start()
-        while worker.is_alive():
-            worker.join(0.1)
-    finally:
-        for sig, old in previous.items():
-            signal.signal(sig, old)
-    if "error" in outcome:
-        raise outcome["error"]
-    return int(outcome["code"])
-
-
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of the `evoloco` console script; returns the exit code."""
+    """Entry point of the `evoloco` console script; returns the exit code (evoloco.commands)."""
     parser = _build_parser()
-    args = parser.parse_args(argv)
-    if args.version:
-        return _print_versions()
-    if not args.command:
+    args = parser.parse_args(argv)  # --help and usage errors exit here, before JAX loads
+    if not args.command and not args.version:
         parser.print_help()
-        return EXIT_USAGE
+        return 2
     try:
-        devices.init_distributed()  # a multi-host run (JAX_COORDINATOR_ADDRESS): before JAX starts
-    except ValueError as err:
-        _error(str(err))
-        return EXIT_USAGE
-    stop = runner.StopRequest()
-    fn = COMMANDS[args.command]
-    try:
-        return _in_worker(
-            (lambda: fn(args, stop)) if args.command in RUNS else (lambda: fn(args)), stop
-        )
-    except ConfigError as err:
-        _error(str(err))
-        return EXIT_USAGE
-    except (rundir.RunDirError, runner.RunError, report.ReportError, render.RenderError) as err:
-        _error(str(err))
-        return EXIT_FAILED
-    except runner.Stopped as stopped:
-        cmd = "study" if rundir.is_sweep(stopped.run_dir) else args.command
-        cmd = cmd if cmd in RUNS else "evolve"
-        log(f"{stopped}")
-        log(f"continue with: evoloco {cmd} --resume {stopped.run_dir}")
-        return stopped.exit_code
+        from evoloco import commands  # noqa: PLC0415 - JAX and MuJoCo load once parsed
     except KeyboardInterrupt:
         print("\nevoloco: interrupted", file=sys.stderr)
-        return EXIT_INTERRUPTED
+        return 130
+    return commands.run(args)
 
 
 if __name__ == "__main__":

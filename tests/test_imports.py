@@ -7,6 +7,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 import evoloco
 
 PACKAGE = Path(evoloco.__file__).parent
@@ -93,22 +95,29 @@ def test_the_checker_sees_cycles_and_inner_imports():
     assert top == {"rollout", "stats", "pareto"} and inner == [(5, "genome")]
 
 
+ENTRY = "cli"  # the entry point: it imports the commands (and JAX) once the command line parsed
+
+
 def test_no_import_cycle_among_evoloco_modules():
-    graph, _ = _graph()
+    graph, inner = _graph()
     assert "runner" in graph and "rundir" in graph["runner"]
-    assert _cycles(graph) == []
+    with_inner = {m: graph[m] | {n for _, n in inner[m]} for m in graph}
+    assert _cycles(with_inner) == []
 
 
 def test_no_evoloco_import_inside_a_function():
-    _, inner = _graph()
-    hidden = {m: lines for m, lines in inner.items() if lines}
+    graph, inner = _graph()
+    hidden = {m: lines for m, lines in inner.items() if lines and m != ENTRY}
     assert hidden == {}, f"imports of evoloco modules inside functions: {hidden}"
+    # the entry point's deferred import cannot close a cycle: no module imports the entry point
+    assert [n for _, n in inner[ENTRY]] == ["commands"]
+    assert not [m for m in graph if ENTRY in graph[m] | {n for _, n in inner[m]}]
 
 
 def test_run_directory_readers_do_not_import_the_runner():
     graph, _ = _graph()
     for reader in ("report", "render", "rundir"):
-        assert "runner" not in graph[reader] and "cli" not in graph[reader], reader
+        assert not {"runner", "cli", "commands"} & graph[reader], reader
 
 
 def _import_without_warp(verbose: str) -> subprocess.CompletedProcess:
@@ -124,3 +133,15 @@ def test_an_absent_optional_warp_says_nothing_unless_asked():
     assert quiet.returncode == 0 and verbose.returncode == 0, quiet.stderr + verbose.stderr
     assert quiet.stdout == ""
     assert "Failed to import warp" in verbose.stdout  # mujoco.mjx's own message, when asked for
+
+
+@pytest.mark.parametrize("argv", [["--help"], ["evolve", "--help"], ["evolve", "--no-such-flag"]])
+def test_help_and_usage_errors_answer_before_jax_loads(argv):
+    code = (
+        "import sys\nfrom evoloco import cli\ntry:\n    cli.main(sys.argv[1:])\n"
+        "except SystemExit as done:\n    print('exit', done.code, 'jax' in sys.modules)\n"
+    )
+    proc = subprocess.run(
+        [sys.executable, "-c", code, *argv], capture_output=True, text=True, timeout=120
+    )
+    assert proc.stdout.splitlines()[-1] == f"exit {2 if 'no-such' in argv[-1] else 0} False"
