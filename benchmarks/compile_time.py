@@ -104,12 +104,11 @@ def main(argv=None):
                 runs[when] = run_once(COMMANDS[name], cache, Path(tmp) / "runs", f"{name}-{when}")
                 shown = {k: v for k, v in runs[when].items() if k not in ("log", "compile")}
                 print(name, when, json.dumps(shown), flush=True)
-            cmd = " ".join(["evoloco evolve", *COMMANDS[name]])
-            result["commands"][name] = {"command": cmd, **runs}
-    text = json.dumps(result, indent=2)
-    if args.out:
-        Path(args.out).write_text(text + "\n")
-    print(text if not args.out else f"wrote {args.out}")
+                cmd = " ".join(["evoloco evolve", *COMMANDS[name]])
+                result["commands"][name] = {"command": cmd, **runs}
+                if args.out:  # after every run: a long measurement keeps what it has
+                    Path(args.out).write_text(json.dumps(result, indent=2) + "\n")
+    print(json.dumps(result, indent=2) if not args.out else f"wrote {args.out}")
 
 
 if __name__ == "__main__":

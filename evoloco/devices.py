@@ -14,6 +14,7 @@ set (with JAX_NUM_PROCESSES and JAX_PROCESS_ID); every process then runs the sam
 own devices, and only process 0 (`is_primary`) writes files.
 """
 
+import functools
 import os
 import re
 from collections.abc import Sequence
@@ -120,6 +121,13 @@ def place(tree, mesh: Mesh):
     return jax.tree.map(lambda x: x if ready(x) else jax.device_put(np.asarray(x), sharding), tree)
 
 
+@functools.partial(jax.jit, static_argnums=(3, 4, 5))
+def _episode_batches(phys, population, arch, steps, spec, max_batch):
+    """rollout.episode_batches under its own jit: traced once for every program of a study that
+    simulates the same shapes (generation 0 and the chunks), not once per program."""
+    return rollout.episode_batches(phys, population, arch, steps, spec, max_batch)
+
+
 def evaluate_flat(
     phys: rollout.Physics,
     population: Genome,
@@ -143,7 +151,7 @@ def evaluate_flat(
         return jnp.concatenate([x, jnp.repeat(x[-1:], pad, axis=0)]) if pad else x
 
     def shard(phys, population, arch):
-        return rollout.episode_batches(phys, population, arch, steps, spec, max_batch)
+        return _episode_batches(phys, population, arch, steps, spec, max_batch)
 
     by_device = jax.shard_map(
         shard,
