@@ -1,9 +1,12 @@
-"""Run a study into a run directory: compile, check memory, chunks on device, progress,
-checkpoints, resume. The directory's format is evoloco.rundir's; tables, plots and video are
-evoloco.report's and evoloco.render's (the CLI chains them after `run`).
+"""Run a study into a run directory: compile, check memory, chunks on device, progress, live
+metrics (a metrics.jsonl line per chunk), checkpoints, resume. The directory's format is
+evoloco.rundir's; tables, plots and video are evoloco.report's and evoloco.render's (the CLI
+chains them after `run`).
 
 A run is resumable to the bit: the study derives its random keys from (seed, generation), so
-running in chunks and resuming from a checkpoint give the same history as one uninterrupted run.
+running in chunks and resuming from a checkpoint give the same history as one uninterrupted run;
+for the same reason a resume with more evolution.generations extends a finished or stopped run
+to what an unbroken run of that length gives.
 
 Before anything runs, the study's programs are compiled ahead of time and XLA's memory analysis of
 them (arguments + outputs + temporaries, less donated buffers) is compared with the memory the

@@ -41,6 +41,7 @@ TINY = [
     "--set", "run.chunk=2",
     "--set", "run.checkpoint_every=2",
 ]  # fmt: skip
+ONE_EVALUATION = {"evaluations": 1, "aggregate": "mean"}  # the defaults: the thesis's
 HISTORY_FIELDS = (
     "generation best_distance front_distance front_hidden mean_delta mean_eta num_survivors failed"
 ).split()
@@ -177,7 +178,9 @@ def test_run_directory_layout(reference):
 def test_resolved_config_and_versions(reference):
     run, _ = reference
     c = yaml.safe_load((run / "config.yaml").read_text())
-    assert c["evolution"] == {"population": 8, "generations": 8, "steps": 20, "num_hidden": 15}
+    assert c["evolution"] == {
+        "population": 8, "generations": 8, "steps": 20, "num_hidden": 15, **ONE_EVALUATION
+    }  # fmt: skip
     assert c["study"] == {
         "seeds": [0, 1], "architectures": ["NNType0", "NNType3"], "algorithms": ["spann", "pde"]
     }  # fmt: skip
@@ -696,7 +699,9 @@ def test_a_run_says_which_defaults_its_base_gave(stopped_short):
     assert "tiny6.yaml gives evolution.generations, run.stop_after" in line, line
     assert "its base tiny_base.yaml gives evolution.population" in line and "study" in line, line
     saved = yaml.safe_load((run / "config.yaml").read_text())  # the whole merged config
-    assert saved["evolution"] == {"population": 8, "generations": 6, "steps": 20, "num_hidden": 15}
+    assert saved["evolution"] == {
+        "population": 8, "generations": 6, "steps": 20, "num_hidden": 15, **ONE_EVALUATION
+    }  # fmt: skip
     assert saved["study"]["algorithms"] == ["spann", "pde"] and "base" not in saved
 
 
@@ -788,7 +793,9 @@ def test_sweep_study(reference, env, work):
 def test_config_command(env, work):
     proc = ok(evoloco(["config", "thesis"], env, work, timeout=300))
     c = yaml.safe_load(proc.stdout)
-    assert c["evolution"] == {"population": 30, "generations": 1000, "steps": 500, "num_hidden": 15}
+    assert c["evolution"] == {
+        "population": 30, "generations": 1000, "steps": 500, "num_hidden": 15, **ONE_EVALUATION
+    }  # fmt: skip
     assert len(c["study"]["seeds"]) == 10
 
 
