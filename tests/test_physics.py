@@ -155,3 +155,29 @@ def test_hand_made_gait_walks_several_body_lengths(model):
             mujoco.mj_step(model, d)
     body_length = SPEC.torso_size[0]
     assert np.linalg.norm(d.qpos[:2]) > 3 * body_length
+
+
+def test_stages_this_creature_does_not_use_change_nothing_in_c(model):
+    # the disable flags of benchmarks/step_breakdown.py's "no_op_stages_off" variant (issue 19):
+    # no joint springs or dampers, no friction loss, no equality constraints in this model, so
+    # skipping those stages leaves every step of C MuJoCo bit for bit the same
+    assert not model.jnt_stiffness.any() and not model.dof_damping.any()
+    assert not model.dof_frictionloss.any() and model.neq == 0
+    flags = model.opt.disableflags
+    for bit in ("SPRING", "DAMPER", "FRICTIONLOSS", "EQUALITY"):
+        flags |= getattr(mujoco.mjtDisableBit, f"mjDSBL_{bit}")
+    lean = creature.build_model()
+    lean.opt.disableflags = flags
+    runs = []
+    for m in (model, lean):
+        d = mujoco.MjData(m)
+        mujoco.mj_resetDataKeyframe(m, d, 0)
+        commands = np.random.default_rng(5).uniform(-5.0, 5.0, (200, m.nu))
+        for u in commands:
+            d.ctrl[:] = u
+            for _ in range(4):
+                mujoco.mj_step(m, d)
+        runs.append((d.qpos.copy(), d.qvel.copy(), d.ncon))
+    np.testing.assert_array_equal(runs[0][0], runs[1][0])
+    np.testing.assert_array_equal(runs[0][1], runs[1][1])
+    assert np.linalg.norm(runs[0][0][:2] - model.key_qpos[0][:2]) > 1e-3  # it moved
