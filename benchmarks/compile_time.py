@@ -6,8 +6,9 @@ there ("cached"):
   - tiny:   evoloco evolve --population 16 --generations 3 --steps 30 --no-video
   - readme: evoloco evolve (the README's first command: configs/quick.yaml, with its video)
 The breakdown is read off the command's own progress lines (each arrives with a time stamp):
-import (start to the first line), one entry per compiled program (its seconds and whether it came
-from the cache), generation 0 and evolution, the report, the video, the rest. Also recorded: the
+import (start to the first line), set-up (the model, its home state, tracing), one entry per
+compiled program (its seconds and whether it came from the cache), generation 0 and evolution,
+the report (with the replay's compile), the video. Also recorded: the
 process's CPU time, and the load average before and after (the machine may be shared).
 
   python -m benchmarks.compile_time --out benchmarks/results/compile_time_cpu.json
@@ -72,6 +73,8 @@ def breakdown(lines: list[tuple[float, str]], wall: float) -> dict:
             programs.append({"program": m["name"], "s": float(m["s"]), "cached": cached})
         elif m := EVOLVED.match(text):
             marks["evolved"], evolve_s = t, float(m["s"])
+        elif text.startswith("compiling: "):
+            marks["compiling"] = t
         elif text.startswith("evaluating generation 0"):
             marks["generation 0"] = t
         elif text.startswith("writing the report"):
@@ -81,6 +84,8 @@ def breakdown(lines: list[tuple[float, str]], wall: float) -> dict:
     end_report = marks.get("video", wall)
     return {
         "import_s": round(marks["first line"], 2),
+        # the model on the device, its home state (a compiled mjx.forward), generation 0 traced
+        "setup_s": round(marks["compiling"] - marks["first line"], 2),
         "compile": programs,
         "compile_s": round(sum(p["s"] for p in programs), 2),
         "generation0_and_evolve_s": round(marks["evolved"] - marks["generation 0"], 2),
