@@ -19,7 +19,9 @@ One generation (SPEC 4, Abbass 2002; Abbass, Sarker & Newton 2001; Teo & Abbass 
      above its threshold (pop_size // 2 by default).
   3. Every other slot gets a child of three distinct survivors a1 (main), a2, a3 drawn uniformly:
      delta_c = delta_a1 + N(0,1) (delta_a2 - delta_a3), eta_c likewise, each repaired into [0, 1]
-     (self-adaptive algorithms; PDE's children keep a1's rates, the fixed ones). Crossover per
+     (self-adaptive algorithms; PDE's children keep a1's rates, the fixed ones). The repair is
+     an option; its default, "floor", clips into [0.01, 1] so that a rate cannot be absorbed at
+     0 (docs/self_adaptation.md, issue 23). Crossover per
      unit: each column of omega crosses with probability delta_c, one column drawn uniformly
      always does; w_c = w_a1 + N(0,1) (w_a2 - w_a3), one N(0,1) draw per weight; the switch rho_h
      of hidden unit h (column h) crosses with its column: rho_c = [rho_a1 + N(0,1)(rho_a2 -
@@ -39,8 +41,9 @@ import dataclasses
 import difflib
 import functools
 import importlib
+import math
 from collections.abc import Callable
-from typing import Any, Literal, NamedTuple
+from typing import Any, Literal, NamedTuple, get_args
 
 import jax
 import jax.numpy as jnp
@@ -55,6 +58,12 @@ from evoloco.genome import Genome
 # sd of 0.001-0.006 m, so on runs this short the rates matter little.
 PDE_CROSSOVER_RATE = 0.1
 PDE_MUTATION_RATE = 0.01
+
+# How self-adaptive algorithms make a child's delta and eta (`child_rates`, docs/self_adaptation.md)
+Repair = Literal["clip", "reflect", "resample", "floor", "lognormal"]
+REPAIRS: tuple[str, ...] = get_args(Repair)
+DEFAULT_REPAIR: Repair = "floor"
+RATE_FLOOR = 0.01  # lower bound of the rules "floor" and "lognormal"
 
 
 class State(NamedTuple):
@@ -131,10 +140,12 @@ class _Survival:
 
 @dataclasses.dataclass(frozen=True)
 class _SelfAdaptive(_Survival):
-    repair: Literal["clip", "reflect", "resample"] = _option(
-        "clip",
-        'how self-adapted delta and eta return into [0, 1]: "clip" (the papers only say the '
-        'rates stay in [0, 1]), "reflect" at the bounds, or "resample" U(0, 1)',
+    repair: Repair = _option(
+        DEFAULT_REPAIR,
+        "how a child's delta and eta are made and kept in [0, 1] (docs/self_adaptation.md): the "
+        'DE step, then "clip", "reflect" at the bounds, "resample" U(0, 1) or "floor" (clip '
+        f'into [{RATE_FLOOR}, 1]); or "lognormal" (main parent x exp(N(0, 1) / sqrt(genes)), '
+        f"into [{RATE_FLOOR}, 1])",
     )
 
 
@@ -249,18 +260,47 @@ def survivors_of(
 
 # ---------------------------------------------------------------------------- variation
 
-Repair = Literal["clip", "reflect", "resample"]
-
 
 def repair_rates(x: jax.Array, key: jax.Array, repair: Repair) -> jax.Array:
-    """delta or eta back into [0, 1]: clip, reflect at the bounds, or resample U(0, 1)."""
+    """delta or eta (any shape) back into [0, 1]: clip, reflect at the bounds, resample U(0, 1)
+    where outside, or clip into [RATE_FLOOR, 1] ("floor" and "lognormal")."""
     if repair == "clip":
         return jnp.clip(x, 0.0, 1.0)
     if repair == "reflect":
         folded = jnp.abs(x) % 2.0
         return jnp.where(folded > 1.0, 2.0 - folded, folded)
-    inside = (x >= 0.0) & (x <= 1.0)
-    return jnp.where(inside, x, jax.random.uniform(key, x.shape, x.dtype))
+    if repair == "resample":
+        inside = (x >= 0.0) & (x <= 1.0)
+        return jnp.where(inside, x, jax.random.uniform(key, x.shape, x.dtype))
+    return jnp.clip(x, RATE_FLOOR, 1.0)
+
+
+def lowest_rate(repair: Repair) -> float:
+    """The lowest delta or eta a rule gives a child: 0, or RATE_FLOOR."""
+    return RATE_FLOOR if repair in ("floor", "lognormal") else 0.0
+
+
+def lognormal_tau(num_genes: int) -> float:
+    """Learning rate of the "lognormal" rule: 1 / sqrt(D), D genes (Schwefel's one step size)."""
+    return 1.0 / math.sqrt(num_genes)
+
+
+def child_rates(
+    keys: tuple[jax.Array, jax.Array],
+    parents: tuple[jax.Array, ...],
+    repair: Repair,
+    num_genes: int,
+) -> jax.Array:
+    """A child's delta or eta from its parents' (a1, a2, a3), each (n,): the DE step
+    r1 + N(0,1) (r2 - r3), or, for "lognormal", the evolution strategies' r1 exp(tau N(0,1));
+    then repaired. keys: (the step's, the repair's)."""
+    (k_step, k_repair), (r1, r2, r3) = keys, parents
+    z = jax.random.normal(k_step, r1.shape)
+    if repair == "lognormal":
+        x = r1 * jnp.exp(lognormal_tau(num_genes) * z)
+    else:
+        x = r1 + z * (r2 - r3)
+    return repair_rates(x, k_repair, repair)
 
 
 def parent_triples(key: jax.Array, n: int, count: jax.Array) -> tuple[jax.Array, ...]:
@@ -283,7 +323,7 @@ class Variation(NamedTuple):
     """Static choices of the variation operators (step 3 of the module docstring)."""
 
     self_adaptive: bool = True  # adapt delta and eta; else children keep a1's (fixed) rates
-    repair: Repair = "clip"
+    repair: Repair = DEFAULT_REPAIR
     per_unit_mutation: bool = False
     bounds: tuple[float, float] | None = None
 
@@ -313,17 +353,17 @@ def children(
     a, b, c = parent_triples(keys[0], n, jnp.sum(survivors, dtype=jnp.int32))
     g1, g2, g3 = (jax.tree.map(lambda x, i=order[i]: x[i], population) for i in (a, b, c))
 
-    def rate(g: str, k_step, k_repair):
-        if not variation.self_adaptive:
-            return getattr(g1, g)
-        x = getattr(g1, g) + jax.random.normal(k_step, (n,)) * (getattr(g2, g) - getattr(g3, g))
-        return repair_rates(x, k_repair, variation.repair)
-
-    delta = rate("delta", keys[1], keys[2])
-    eta = rate("eta", keys[3], keys[4])
-
     _, rows, cols = g1.omega.shape
     hidden = g1.rho.shape[-1]
+    if variation.self_adaptive:
+        num_genes = rows * cols + hidden
+        delta, eta = (
+            child_rates(k, tuple(getattr(g, r) for g in (g1, g2, g3)), variation.repair, num_genes)
+            for k, r in (((keys[1], keys[2]), "delta"), ((keys[3], keys[4]), "eta"))
+        )
+    else:
+        delta, eta = g1.delta, g1.eta
+
     forced = jax.random.randint(keys[5], (n,), 0, cols, jnp.int32)
     cross = jax.random.uniform(keys[6], (n, cols)) < delta[:, None]
     cross |= jnp.arange(cols, dtype=jnp.int32)[None, :] == forced[:, None]
@@ -430,10 +470,10 @@ def _make(pop_size: int, options: _Survival, default_max: int, **plan: Any) -> A
             f"need 3 <= min_survivors ({options.min_survivors}) <= max_survivors "
             f"({max_survivors}) <= pop_size - 1 ({pop_size - 1})"
         )
-    repair = getattr(options, "repair", "clip")
-    if options.mutation not in ("gene", "unit") or repair not in ("clip", "reflect", "resample"):
+    repair = getattr(options, "repair", DEFAULT_REPAIR)
+    if options.mutation not in ("gene", "unit") or repair not in REPAIRS:
         raise ValueError(
-            f"mutation in ('gene', 'unit'), repair in ('clip', 'reflect', 'resample'); got "
+            f"mutation in ('gene', 'unit'), repair in {REPAIRS}; got "
             f"{options.mutation!r}, {repair!r}"
         )
     bounds = None if options.bounds is None else tuple(float(b) for b in options.bounds)

@@ -1,7 +1,8 @@
 """Tables and plots from a saved run directory (read through evoloco.rundir, which has its layout).
 
     write_report(run_dir)   summary.md, ttest.md, comparisons.md, tables/*.csv, replayed.json,
-                            gait.npz, plots/f1.png, plots/fronts.png, plots/gait.png
+                            gait.npz, plots/f1.png, plots/fronts.png, plots/rates.png,
+                            plots/gait.png
     summary_text(run_dir)   the algorithm x architecture table printed at the end of a run
 
 What a report says can be reproduced: the best genome of every experiment is replayed alone (a
@@ -19,6 +20,8 @@ sizes are known in advance:
   architecture). The front drawn is the non-dominated set of the group's final points
   (`front_split`: pooled over its seeds); points of a seed's front that another seed dominates
   are drawn faintly, unjoined.
+- rates.png: the self-adapted crossover and mutation rates over the generations, one panel per
+  algorithm (comparisons.md's rates table gives the generation at which they collapsed).
 - gait.png: the best gait of the run, replayed: its 8 joint angles (named, one colour per leg,
   hips solid, knees dashed; the legend beside the plot) and 4 foot contacts over time.
 """
@@ -45,7 +48,7 @@ COMPARISONS = "comparisons.md"  # every comparison of evoloco.tables, the known 
 TABLES = "tables"  # tables/<name>.csv: the tables of comparisons.md
 
 DPI = 100
-PANEL_WIDTH, PANEL_HEIGHT = 4.8, 3.6  # inches per panel of f1.png and fronts.png
+PANEL_WIDTH, PANEL_HEIGHT = 4.8, 3.6  # inches per panel of f1.png, fronts.png and rates.png
 GAIT_SIZE = (9.6, 6.4)  # inches
 
 
@@ -297,6 +300,39 @@ def front_split(distance: np.ndarray, hidden: np.ndarray) -> tuple[np.ndarray, n
     return front[np.lexsort((front[:, 1], front[:, 0]))], points[~on]
 
 
+def plot_rates(res: RunResults, path: Path) -> Path:
+    """Self-adapted rates over the generations: per algorithm, per architecture the seeds' mean
+    of the population mean delta (solid) and eta (dashed), on a log scale linear below 1e-3."""
+    plt = _plt()
+    from matplotlib.ticker import MaxNLocator
+
+    gens = res.history["generation"]
+    fig, axes = _panels(plt, "rates", len(res.algorithms))
+    colors = _colors(len(res.architectures))
+    for a, alg in enumerate(res.algorithms):
+        ax = axes[0, a]
+        for t, arch in enumerate(res.architectures):
+            for field, style in (("mean_delta", "-"), ("mean_eta", "--")):
+                y = res.history[field][:, a, t, :]
+                if np.isfinite(y).any():
+                    label = f"{arch} {field[5:]}" if a == len(res.algorithms) - 1 else None
+                    ax.plot(
+                        gens, np.nanmean(y, axis=1), style, color=colors[t], lw=1.2, label=label
+                    )
+        ax.set_yscale("symlog", linthresh=1e-3)
+        ax.set_ylim(0.0, 1.0)
+        ax.set_title(f"{alg}: crossover and mutation rates")
+        ax.set_xlabel("generation")
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+        ax.grid(alpha=0.3)
+    axes[0, 0].set_ylabel("population mean (delta solid, eta dashed)")
+    if axes[0, -1].get_legend_handles_labels()[0]:
+        axes[0, -1].legend(fontsize="x-small", ncol=2, title=f"mean of {len(res.seeds)} seed(s)")
+    fig.savefig(path, dpi=DPI)
+    plt.close(fig)
+    return path
+
+
 def plot_fronts(res: RunResults, path: Path) -> Path:
     plt = _plt()
     dist = res.history["front_distance"][-1]  # (A, T, S, N)
@@ -522,6 +558,7 @@ def write_report(
         (run_dir / rundir.PLOTS).mkdir(exist_ok=True)
         written.append(plot_f1(res, run_dir / rundir.PLOTS / "f1.png"))
         written.append(plot_fronts(res, run_dir / rundir.PLOTS / "fronts.png"))
+        written.append(plot_rates(res, run_dir / rundir.PLOTS / "rates.png"))
         if replayed is not None:
             gait = rundir.load_gait(run_dir / rundir.GAIT)
             written.append(plot_gait(gait, run_dir / rundir.PLOTS / "gait.png"))

@@ -22,7 +22,7 @@ Layout of a run directory (runs/<run.name or a timestamp>/):
     comparisons.md      every comparison (evoloco.tables) and the related papers' findings checked
     tables/*.csv        the tables of comparisons.md
     gait.npz            the replayed best gait: qpos, sensors, ctrl, torso_xy, control dt
-    plots/f1.png, plots/fronts.png, plots/gait.png
+    plots/f1.png, plots/fronts.png, plots/rates.png, plots/gait.png
     best_gait.mp4       (or best_gait.gif where no H.264 encoder is available)
     sweep.json          (a sweep's parent directory only) the labels of its points, one run
                         directory each
@@ -55,6 +55,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from evoloco import algorithms
 from evoloco import config as config_mod
 from evoloco.config import Config
 
@@ -71,7 +72,7 @@ GAIT = "gait.npz"
 PLOTS = "plots"
 SWEEP = "sweep.json"
 METRICS = "metrics.jsonl"
-CHECKPOINT_FORMAT = 1
+CHECKPOINT_FORMAT = 2  # 2: the default repair of self-adapted rates is no longer "clip"
 
 
 class RunDirError(RuntimeError):
@@ -272,6 +273,16 @@ def checkpoint_generation(path: Path) -> int:
         return 0
 
 
+def _default_repair(config: Config) -> list[str]:
+    """The study's self-adaptive algorithms that take the default repair (none given)."""
+    return [
+        name
+        for name in config.study.algorithms
+        if "repair" in algorithms.option_docs(algorithms.lookup(name).options)
+        and "repair" not in (config.algorithms.get(name) or {})
+    ]
+
+
 def load_checkpoint(
     path: Path, abstract_state: Any, config: Config
 ) -> tuple[Any, dict[str, np.ndarray]]:
@@ -288,7 +299,14 @@ def load_checkpoint(
         raise refuse(f"it is corrupt or unreadable ({type(err).__name__}: {err})") from None
     try:
         meta = json.loads(str(files.pop("meta")))
-        if meta.get("format") != CHECKPOINT_FORMAT:
+        older_rule = _default_repair(config)
+        if meta.get("format") == 1 and older_rule:
+            raise refuse(
+                f"it was written before the default rate rule of {', '.join(older_rule)} changed "
+                "from clip (docs/self_adaptation.md), so its run would go on under another "
+                "rule; finish it with the evoloco of its versions.json, or start it again"
+            )
+        if meta.get("format") not in (1, CHECKPOINT_FORMAT):
             raise refuse(f"format {meta.get('format')!r}, expected {CHECKPOINT_FORMAT}")
         generation = int(meta["generation"])
         stored_hash, treedef_text, n = meta["config_hash"], meta["treedef"], meta["num_leaves"]

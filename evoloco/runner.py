@@ -253,12 +253,21 @@ def _history_to_numpy(h: Any) -> dict[str, np.ndarray]:
 
 
 def _join(chunks: tuple[dict[str, np.ndarray], ...]) -> dict[str, np.ndarray]:
-    """History chunks concatenated along generations."""
+    """History chunks concatenated along generations. A field the newest chunk has and an older
+    one lacks (a checkpoint written before the field existed) is NaN for the older generations."""
     if not chunks:
         return {}
     if len(chunks) == 1:
         return chunks[0]
-    return {k: np.concatenate([c[k] for c in chunks], axis=0) for k in chunks[0]}
+    newest = chunks[-1]
+
+    def part(chunk: dict[str, np.ndarray], k: str) -> np.ndarray:
+        if k in chunk:
+            return chunk[k]
+        shape = (len(chunk["generation"]),) + newest[k].shape[1:]
+        return np.full(shape, np.nan, np.float32)
+
+    return {k: np.concatenate([part(c, k) for c in chunks], axis=0) for k in newest}
 
 
 def _is_deleted(state: Any) -> bool:

@@ -33,6 +33,9 @@ class StudyState(NamedTuple):
     generation: jax.Array  # () int32: generations run so far
 
 
+LOW_RATE = 1e-3  # a rate below this has as good as stopped crossing or mutating (issue 23)
+
+
 class History(NamedTuple):
     """Per-generation metrics, leading axes (G, A, T, S)."""
 
@@ -40,8 +43,13 @@ class History(NamedTuple):
     best_distance: jax.Array  # (G, A, T, S) f1 of the best individual, m
     front_distance: jax.Array  # (G, A, T, S, N) f1 of the non-dominated set, NaN elsewhere
     front_hidden: jax.Array  # (G, A, T, S, N) f2 of the non-dominated set, NaN elsewhere
-    mean_delta: jax.Array  # (G, A, T, S)
+    mean_delta: jax.Array  # (G, A, T, S) NaN: the algorithm self-adapts no rates (evosax)
     mean_eta: jax.Array  # (G, A, T, S)
+    bound_delta: jax.Array  # (G, A, T, S) share of the population with delta at the lowest value
+    #   its rule gives (algorithms.lowest_rate: 0, or 0.01 for "floor"); NaN as above
+    low_delta: jax.Array  # (G, A, T, S) share with delta < LOW_RATE
+    bound_eta: jax.Array  # (G, A, T, S) share with eta at its rule's lowest value
+    low_eta: jax.Array  # (G, A, T, S) share with eta < LOW_RATE
     num_survivors: jax.Array  # (G, A, T, S) int32
     failed: jax.Array  # (G, A, T, S) int32 failed simulations among this generation's children
 
@@ -90,7 +98,7 @@ def make_study(
     """
     spec, evo, plan = rollout.concrete(config.creature), config.evolution, config.study
     names = tuple(plan.algorithms)
-    algs = []
+    algs, lowest = [], []
     for name in names:
         entry = algorithms.lookup(name)
         given = dict(config.algorithms.get(name, {}) or {})
@@ -99,12 +107,14 @@ def make_study(
         except TypeError as err:
             raise ValueError(f"algorithms.{name}: {err}") from None
         algs.append(entry.make(evo.population, options))
+        lowest.append(algorithms.lowest_rate(getattr(options, "repair", "clip")))
     archs = np.array([arch_code(a) for a in plan.architectures], np.int32)
     seeds = np.array(plan.seeds, np.uint32)
     num_a, num_t, num_s, n = len(names), len(archs), len(seeds), evo.population
     # experiment grid, flattened as (A, T, S)
     grid_arch = np.tile(np.repeat(archs, num_s), num_a)
     grid_seed = np.tile(seeds, num_a * num_t)
+    grid_lowest = np.repeat(np.asarray(lowest, np.float32), num_t * num_s)
     num_e = num_a * num_t * num_s
     if max_batch is None:
         max_batch = rollout.default_max_batch()
@@ -181,6 +191,15 @@ def make_study(
         kept = concatenate([s.objectives for s in alg_states])
         distance = -kept[..., 0]
         front = jax.vmap(pareto.nondominated)(kept)
+        has_rates = jnp.isfinite(info.mean_delta)  # (E,)
+
+        def share(rate: str, below: float | None) -> jax.Array:
+            """(E,) share of each population with rate at its rule's lowest value (below None)
+            or < below."""
+            x = jnp.concatenate([getattr(s.population, rate) for s in alg_states])  # (E, N)
+            hit = x <= jnp.asarray(grid_lowest)[:, None] if below is None else x < below
+            return jnp.where(has_rates, jnp.mean(hit, axis=-1), jnp.nan)
+
         record = History(
             generation=state.generation + 1,
             best_distance=distance.max(axis=-1),
@@ -188,6 +207,10 @@ def make_study(
             front_hidden=jnp.where(front, kept[..., 1], jnp.nan),
             mean_delta=info.mean_delta,
             mean_eta=info.mean_eta,
+            bound_delta=share("delta", None),
+            low_delta=share("delta", LOW_RATE),
+            bound_eta=share("eta", None),
+            low_eta=share("eta", LOW_RATE),
             num_survivors=info.num_survivors,
             failed=info.failed.sum(axis=-1, dtype=jnp.int32),
         )

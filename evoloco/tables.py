@@ -84,6 +84,8 @@ class RunMetrics(NamedTuple):
     front_size: np.ndarray
     distinct_hidden: np.ndarray
     evaluations: np.ndarray
+    delta_collapse: np.ndarray | None = None  # `collapse_generation` of delta (None: unrecorded)
+    eta_collapse: np.ndarray | None = None
 
 
 def evaluations_to_fraction(
@@ -106,6 +108,24 @@ def evaluations_to_fraction(
     spent = population + np.cumsum(population - np.asarray(num_survivors, np.float64), axis=0)
     cost = np.take_along_axis(spent, first[None], axis=0)[0]
     return np.where(final > 0, cost, np.nan)
+
+
+def collapse_generation(low_share: np.ndarray, generation: np.ndarray) -> np.ndarray:
+    """The generation at which a self-adapted rate collapsed: the first whose whole population
+    has the rate below study.LOW_RATE.
+
+    Args:
+      low_share: (G, ...) share of the population with the rate below LOW_RATE, NaN where the
+        algorithm self-adapts no rates (or, for a resumed old run, where it was not recorded).
+      generation: (G,) generation numbers.
+    Returns:
+      float64 (...): that generation; 0 where it never collapsed; NaN where nothing was recorded.
+    """
+    share = np.asarray(low_share, np.float64)
+    collapsed = share >= 1.0
+    first = np.asarray(generation, np.float64)[np.argmax(collapsed, axis=0)]
+    recorded = np.isfinite(share).any(axis=0)
+    return np.where(recorded, np.where(collapsed.any(axis=0), first, 0.0), np.nan)
 
 
 def front_metrics(
@@ -157,6 +177,11 @@ def run_metrics(
         evaluations=evaluations_to_fraction(
             history["best_distance"], history["num_survivors"], population, COST_FRACTION
         ),
+        **{
+            f"{rate}_collapse": collapse_generation(history[f"low_{rate}"], history["generation"])
+            for rate in ("delta", "eta")
+            if f"low_{rate}" in history  # runs made before issue 23 did not record it
+        },
     )
 
 
@@ -339,9 +364,53 @@ def f2_table(m: RunMetrics) -> Table:
     )
 
 
+def _collapses(generations: np.ndarray, seeds: Sequence[int]) -> str:
+    """'2 of 10 (seed 3 at 12, seed 7 at 40)' from collapse generations (S,)."""
+    hit = [(s, int(g)) for s, g in zip(seeds, generations, strict=True) if g > 0]
+    where = ", ".join(f"seed {s} at {g}" for s, g in hit)
+    return f"{len(hit)} of {len(seeds)}" + (f" ({where})" if hit else "")
+
+
+def rates_table(m: RunMetrics) -> Table | None:
+    """Self-adapted rates: the experiments whose delta or eta collapsed, and when."""
+    if m.delta_collapse is None or m.eta_collapse is None:
+        return None
+    rows = tuple(
+        (
+            alg,
+            arch,
+            _collapses(m.delta_collapse[a, t], m.seeds),
+            _collapses(m.eta_collapse[a, t], m.seeds),
+        )
+        for a, alg in enumerate(m.algorithms)
+        for t, arch in enumerate(m.architectures)
+        if np.isfinite(m.delta_collapse[a, t]).all()
+    )
+    if not rows:
+        return None
+    return Table(
+        "rates",
+        "Self-adapted rates: experiments whose rates collapsed, at which generation",
+        ("algorithm", "architecture", "delta collapsed", "eta collapsed"),
+        rows,
+        (
+            "A rate has collapsed at the first generation in which every genome of the "
+            "population has it below 1e-3 (study.LOW_RATE): crossover down to the one forced "
+            "column, or mutation as good as off (docs/self_adaptation.md). plots/rates.png "
+            "shows the rates over the generations.",
+        ),
+    )
+
+
 def comparison_tables(m: RunMetrics) -> list[Table]:
     """Every table that the study's axes allow, in report order."""
-    tables = [architecture_table(m), algorithm_table(m), f2_table(m), cost_table(m)]
+    tables = [
+        architecture_table(m),
+        algorithm_table(m),
+        f2_table(m),
+        cost_table(m),
+        rates_table(m),
+    ]
     return [t for t in tables if t is not None]
 
 

@@ -427,11 +427,16 @@ def test_three_distinct_parents_uniform():
     assert scipy.stats.chisquare(counts).pvalue > 1e-3
 
 
+# The operators at exactly the survivors' (equal) rates, 0 included: children keep a1's rates.
+# (How a child's rates are made is tested below, rule by rule.)
+AT_PARENTS_RATES = al.Variation(self_adaptive=False)
+
+
 @pytest.mark.parametrize("delta", [0.0, 0.4, 1.0])
 def test_crossover_per_unit(delta):
     values = (0.0, 10.0, 30.0)
     pop, survivors = operator_population(values, (0, 0, 0), (delta,) * 3, (0.0,) * 3)
-    kids = jax.device_get(children(jax.random.key(1), pop, survivors, al.Variation()))
+    kids = jax.device_get(children(jax.random.key(1), pop, survivors, AT_PARENTS_RATES))
     omega = kids.omega[3:]
     crossed = ~np.any(np.isin(omega, values), axis=1)  # (children, cols)
     uncrossed = np.all(np.isin(omega, values), axis=1)
@@ -455,7 +460,7 @@ def test_rho_crosses_with_its_column():
     # Switches (0, 1, 1): over the 6 orders of three distinct parents, P(rho_c = 1) =
     # 4/6 * P(N(0,1) <= 0.5) (for a1 = 1, the difference is +-1; for a1 = 0, it is 0).
     pop, survivors = operator_population((0.0, 1.0, 2.0), (0, 1, 1), (1.0,) * 3, (0.0,) * 3)
-    kids = children(jax.random.key(2), pop, survivors, al.Variation())
+    kids = children(jax.random.key(2), pop, survivors, AT_PARENTS_RATES)
     rho = np.asarray(kids.rho[3:])
     assert np.all(np.isin(rho, [0.0, 1.0]))
     assert abs(rho.mean() - 4 / 6 * scipy.stats.norm.cdf(0.5)) < 0.01
@@ -465,7 +470,7 @@ def test_rho_crosses_with_its_column():
 def test_mutation(mutation):
     eta = 0.2
     pop, survivors = operator_population((0.0,) * 3, (0, 0, 0), (0.0,) * 3, (eta,) * 3)
-    variation = al.Variation(per_unit_mutation=mutation == "unit")
+    variation = AT_PARENTS_RATES._replace(per_unit_mutation=mutation == "unit")
     kids = jax.device_get(children(jax.random.key(3), pop, survivors, variation))
     omega, rho = kids.omega[3:], kids.rho[3:]
     mutated = omega != 0.0
@@ -503,24 +508,30 @@ REPAIR_EXPECTATIONS = {
     "clip": lambda x: np.clip(x, 0.0, 1.0),
     "reflect": reflect,
     "resample": lambda x: np.where((x >= 0) & (x <= 1), x, 0.5),  # mean of U(0, 1)
+    "floor": lambda x: np.clip(x, 0.01, 1.0),
 }
+OP_GENES = OP_ROWS * OP_COLS + OP_HIDDEN  # the lognormal rule's tau = 1 / sqrt(genes)
 
 
-@pytest.mark.parametrize("repair", list(REPAIR_EXPECTATIONS))
+def expected_child_rate(repair, a, b, c):
+    """E_z of a child's rate from parents' rates (a1, a2, a3) = (a, b, c), z ~ N(0, 1)."""
+    if repair == "lognormal":
+        tau = 1.0 / np.sqrt(OP_GENES)
+        return scipy.stats.norm.expect(lambda z: np.clip(a * np.exp(tau * z), 0.01, 1.0))
+    f = REPAIR_EXPECTATIONS[repair]
+    return scipy.stats.norm.expect(lambda z: f(a + z * (b - c)))
+
+
+@pytest.mark.parametrize("repair", al.REPAIRS)
 def test_self_adapted_rates(repair):
     deltas = (0.2, 0.5, 0.9)
     pop, survivors = operator_population((0.0,) * 3, (0, 0, 0), deltas, deltas)
     kids = jax.device_get(children(jax.random.key(5), pop, survivors, al.Variation(repair=repair)))
-    f = REPAIR_EXPECTATIONS[repair]
-    # E over the 6 orders of three distinct parents of E_z f(a + z (b - c)), z ~ N(0, 1).
-    want = np.mean(
-        [
-            scipy.stats.norm.expect(lambda z, a=a, b=b, c=c: f(a + z * (b - c)))
-            for a, b, c in itertools.permutations(deltas)
-        ]
-    )
+    # E over the 6 orders of three distinct parents
+    want = np.mean([expected_child_rate(repair, *p) for p in itertools.permutations(deltas)])
+    lowest = 0.01 if repair in ("floor", "lognormal") else 0.0
     for rate in (kids.delta[3:], kids.eta[3:]):
-        assert rate.min() >= 0.0 and rate.max() <= 1.0
+        assert rate.min() >= lowest and rate.max() <= 1.0
         assert abs(rate.mean() - want) < 0.01
     assert (kids.delta[3:] == 0.0).any() == (repair == "clip")
 
@@ -534,6 +545,35 @@ def test_repair_values():
     resampled = np.asarray(al.repair_rates(x, key, "resample"))
     assert resampled[4] == np.float32(0.4) and np.all((resampled >= 0) & (resampled <= 1))
     assert np.all(resampled[:4] != np.asarray(x)[:4])
+    for rule in ("floor", "lognormal"):
+        floored = al.repair_rates(x, key, rule)
+        np.testing.assert_allclose(floored, [0.01, 1.0, 1.0, 0.01, 0.4], rtol=1e-6)
+
+
+@functools.cache
+def run_from_dead_rates(repair: str | None, generations: int = 3):
+    """SPANN (options default but `repair`) on the cheap conflict problem, 3 generations from a
+    population whose delta and eta are all 0: the final population's (delta, eta)."""
+    options = {} if repair is None else {"repair": repair}
+    algorithm, evaluate = make("spann", **options), make_cheap("conflict")
+    pop = cheap_population(jax.random.key(3))
+    pop = pop._replace(delta=jnp.zeros(CHEAP_POP), eta=jnp.zeros(CHEAP_POP))
+    run = jax.jit(lambda s, k: al.run(algorithm, s, k, evaluate, generations)[0])
+    final = run(algorithm.init(pop, evaluate(pop)[0]), jax.random.key(4))
+    return np.asarray(final.population.delta), np.asarray(final.population.eta)
+
+
+def test_default_rule_brings_rates_back_from_zero():
+    # issue 23: with "clip" a rate of 0 in every survivor is 0 in every child, for ever
+    for rate in run_from_dead_rates(None):
+        assert np.mean(rate >= 1e-3) > 0.5, rate
+        assert rate.max() <= 1.0
+
+
+def test_clip_absorbs_rates_at_zero():
+    # the test above can fail: under the old default the rates never come back
+    for rate in run_from_dead_rates("clip"):
+        assert np.all(rate == 0.0)
 
 
 # ---------------------------------------------------------------- SPANN's elitism, PDE's acceptance

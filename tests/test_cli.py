@@ -43,7 +43,8 @@ TINY = [
 ]  # fmt: skip
 ONE_EVALUATION = {"evaluations": 1, "aggregate": "mean"}  # the defaults: the thesis's
 HISTORY_FIELDS = (
-    "generation best_distance front_distance front_hidden mean_delta mean_eta num_survivors failed"
+    "generation best_distance front_distance front_hidden mean_delta mean_eta bound_delta "
+    "low_delta bound_eta low_eta num_survivors failed"
 ).split()
 
 
@@ -167,7 +168,8 @@ def test_run_directory_layout(reference):
     run, proc = reference
     for name in (
         "config.yaml versions.json checkpoint.npz history.npz history.json best_genomes.npz "
-        "fronts.json summary.md ttest.md gait.npz plots/f1.png plots/fronts.png plots/gait.png"
+        "fronts.json summary.md ttest.md gait.npz plots/f1.png plots/fronts.png plots/rates.png "
+        "plots/gait.png"
     ).split():
         assert (run / name).is_file(), name
     assert not list(run.glob(".*.tmp")), "a temporary file was left behind"
@@ -257,7 +259,7 @@ def test_summary_and_ttest_tables(reference):
 
 def test_plots_are_images_of_the_right_size(reference):
     run, _ = reference
-    sizes = {"f1": (360, 960), "fronts": (360, 960), "gait": (640, 960)}  # 100 dpi
+    sizes = {"f1": (360, 960), "fronts": (360, 960), "rates": (360, 960), "gait": (640, 960)}
     for name, size in sizes.items():
         img = mpimg.imread(run / "plots" / f"{name}.png")
         assert img.shape[:2] == size, name

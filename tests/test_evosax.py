@@ -265,8 +265,9 @@ def test_study_history_and_best_genomes_cover_both_algorithms(mixed):
     assert (best_after >= best_before - 1e-7).all()  # both keep their best (elitism / archive)
     genomes, distance = study.best_genomes(jax.tree.map(jnp.asarray, two))
     np.testing.assert_allclose(distance, np.asarray(h2.best_distance)[0])
-    assert np.isnan(np.asarray(h1.mean_delta)[0, 1]).all()  # evosax: no delta
-    assert np.isfinite(np.asarray(h1.mean_delta)[0, 0]).all()  # SPANN's self-adapted delta
+    for field in ("mean_delta", "low_delta", "bound_eta"):
+        assert np.isnan(np.asarray(getattr(h1, field))[0, 1]).all()  # evosax: no rates
+        assert np.isfinite(np.asarray(getattr(h1, field))[0, 0]).all()  # SPANN's self-adapted
     assert genomes.omega.shape[:3] == (2, len(ARCHS), len(SEEDS))
 
 

@@ -36,6 +36,21 @@ def _history(rng):
         "mean_eta": rng.uniform(0, 1, (G, A, T, S)).astype(np.float32),
         "num_survivors": np.full((G, A, T, S), 3, np.int32),
         "failed": rng.integers(0, 2, (G, A, T, S)).astype(np.int32),
+        **_rate_shares(),
+    }
+
+
+def _rate_shares():
+    """spann NNType1 seed 2: delta collapses at generation 4; eta never does anywhere."""
+    shape = (G, len(ALGS), len(ARCHS), len(SEEDS))
+    low_delta = np.zeros(shape, np.float32)
+    low_delta[3:, 0, 1, 2] = 1.0
+    low_eta = np.full(shape, 0.5, np.float32)
+    return {
+        "bound_delta": low_delta,
+        "low_delta": low_delta,
+        "bound_eta": low_eta,
+        "low_eta": low_eta,
     }
 
 
@@ -104,10 +119,26 @@ def _has_colour(img, hex_colour, tol=0.08):
     return bool((np.abs(img[..., :3] - rgb).max(axis=-1) < tol).any())
 
 
+def test_rates_table_gives_the_collapse(run_dir, tmp_path):
+    path, hist = run_dir
+    rows = (path / "tables" / "rates.csv").read_text().splitlines()
+    assert "spann,NNType1,1 of 5 (seed 2 at 4),0 of 5" in rows
+    assert "pde,NNType0,0 of 5,0 of 5" in rows
+    assert "### Self-adapted rates" in (path / "comparisons.md").read_text()
+    # a run directory from before the shares were recorded still reports, without that table
+    old = {k: v for k, v in hist.items() if not k.startswith(("bound_", "low_"))}
+    (tmp_path / "config.yaml").write_text((path / "config.yaml").read_text())
+    np.savez(tmp_path / "history.npz", **old, axis_algorithms=np.array(ALGS),
+             axis_architectures=np.array(ARCHS), axis_seeds=np.array(SEEDS))  # fmt: skip
+    report.write_report(tmp_path, replay=False, plots=False)
+    assert "Self-adapted rates" not in (tmp_path / "comparisons.md").read_text()
+    assert (tmp_path / "summary.md").is_file() and not (tmp_path / "tables" / "rates.csv").exists()
+
+
 def test_plots_are_real_images_of_the_documented_size(run_dir):
     path, _ = run_dir
     # 100 dpi; 4.8 x 3.6 in per algorithm panel
-    for name in ("f1", "fronts"):
+    for name in ("f1", "fronts", "rates"):
         img = _image(path / "plots" / f"{name}.png")
         assert img.shape[:2] == (360, 480 * len(ALGS))
         assert img[..., :3].std() > 0.05

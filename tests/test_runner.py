@@ -1,15 +1,18 @@
-"""The runner's memory estimate against sizes counted by hand, and its refusal line; the compile
-options of its programs."""
+"""The runner: memory estimate against sizes counted by hand, refusal line, compile options
+of its programs, history joins, resume of older checkpoints."""
 
 import functools
+import json
 import types
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from evoloco import programs, runner
+from evoloco import config as cfg
+from evoloco import programs, rundir, runner
 
 N = 1 << 18  # float32: 1 MiB per array
 
@@ -67,3 +70,44 @@ def test_cpu_compile_level_follows_the_work(monkeypatch):
         np.testing.assert_allclose(out, np.sin(np.linspace(0.0, 1.0, 64)), rtol=1e-6)
     monkeypatch.setenv("XLA_FLAGS", "--xla_backend_optimization_level=3")
     assert programs.cpu_options(1) is None  # the user's level wins
+
+
+def test_history_resumed_from_an_older_checkpoint_gets_nan_for_new_fields():
+    # a checkpoint written before a History field existed (issue 23's rate shares): its
+    # generations read NaN in that field, the others join as they are
+    older = {"generation": np.array([1, 2]), "best_distance": np.ones((2, 1, 1, 1), np.float32)}
+    newer = {
+        "generation": np.array([3]),
+        "best_distance": np.full((1, 1, 1, 1), 2.0, np.float32),
+        "low_eta": np.full((1, 1, 1, 1), 0.25, np.float32),
+    }
+    joined = runner._join((older, newer))
+    np.testing.assert_array_equal(joined["generation"], [1, 2, 3])
+    np.testing.assert_array_equal(joined["best_distance"].ravel(), [1.0, 1.0, 2.0])
+    np.testing.assert_array_equal(joined["low_eta"].ravel(), [np.nan, np.nan, 0.25])
+
+
+class _TinyState(NamedTuple):
+    generation: jax.Array
+
+
+def _format_1_checkpoint(path, config):
+    """A checkpoint as evoloco wrote it before issue 23 (format 1) for `config`."""
+    rundir.save_checkpoint(path, _TinyState(np.int32(0)), {}, config)
+    files = rundir.read_npz(path)
+    meta = json.loads(str(files["meta"]))
+    files["meta"] = np.array(json.dumps({**meta, "format": 1}))
+    rundir.write_npz(path, **files)
+
+
+def test_format_1_checkpoint_resumes_only_where_its_rate_rule_is_named(tmp_path):
+    # before issue 23 the default repair was clip: a study relying on the default must not go
+    # on under the new one; one that names its rule resumes
+    default = cfg.load_config("quick")
+    _format_1_checkpoint(tmp_path / "a.npz", default)
+    with pytest.raises(rundir.RunDirError, match="default rate rule of spann changed"):
+        rundir.load_checkpoint(tmp_path / "a.npz", _TinyState(np.int32(0)), default)
+    named = cfg.load_config("quick", ["algorithms.spann.repair=clip"])
+    _format_1_checkpoint(tmp_path / "b.npz", named)
+    state, _ = rundir.load_checkpoint(tmp_path / "b.npz", _TinyState(np.int32(0)), named)
+    assert int(state.generation) == 0

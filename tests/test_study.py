@@ -73,6 +73,19 @@ def test_rates_stay_in_unit_interval(tiny):
         assert np.all((np.asarray(x) >= 0) & (np.asarray(x) <= 1))
 
 
+def test_rate_shares_of_the_final_population(tiny):
+    # the history's shares, recomputed in NumPy from the final populations (E = 16, N = 8)
+    _, _, state, hist, _ = tiny
+    pop = jax.device_get(study.populations(state))
+    lowest = np.float32([0.01, 0.0, 0.01, 0.01])[:, None, None, None]  # the default floor; PDE
+    for rate in ("delta", "eta"):
+        x = np.asarray(getattr(pop, rate)).reshape(4, 2, 2, 8)
+        np.testing.assert_allclose(getattr(hist, f"bound_{rate}")[-1], (x <= lowest).mean(-1))
+        np.testing.assert_allclose(getattr(hist, f"low_{rate}")[-1], (x < 1e-3).mean(-1))
+    pde_eta = np.asarray(hist.low_eta)[:, ALGS.index("pde")]
+    assert np.all(pde_eta == 0.0)  # its fixed 0.01
+
+
 def test_chunked_run_equals_one_run_and_does_not_compile_again(tiny, caplog):
     s, _, state, hist, _ = tiny
     with jax.log_compiles(), caplog.at_level(logging.DEBUG):

@@ -218,3 +218,36 @@ def test_tiny_thesis_small_report_has_every_table(tiny_run):
     assert text.count("SPANN cheaper than") == 12  # against pde, sde, weighted_sum
     f2 = list(csv.reader(io.StringIO((tiny_run / "tables" / "f2.csv").read_text())))
     assert len(f2) == 1 + 16
+
+
+def test_collapse_generation_by_hand():
+    # (G = 5, 4 runs): collapses at 3 and stays; never; collapses at 2 and recovers; unrecorded
+    share = np.array(
+        [
+            [0.5, 0.0, 0.9, np.nan],
+            [0.9, 0.0, 1.0, np.nan],
+            [1.0, 0.95, 0.5, np.nan],
+            [1.0, 0.0, 0.0, np.nan],
+            [1.0, 0.0, 0.0, np.nan],
+        ]
+    )
+    got = tables.collapse_generation(share, np.arange(1, 6))
+    np.testing.assert_array_equal(got, [3.0, 0.0, 2.0, np.nan])
+
+
+def test_rates_table_names_the_collapsed_seeds():
+    shape = (len(ALGS), len(ARCHS), len(SEEDS))
+    delta, eta = np.zeros(shape), np.zeros(shape)
+    delta[0, 1, 2], eta[0, 1, 2], eta[0, 1, 4] = 7, 5, 12  # spann NNType1: seeds 2 and 4
+    delta[3] = eta[3] = np.nan  # an algorithm without self-adapted rates: no rows
+    m = metrics()._replace(delta_collapse=delta, eta_collapse=eta)
+    found = {t.name: t for t in tables.comparison_tables(m)}
+    rows = {(r[0], r[1]): r[2:] for r in found["rates"].rows}
+    assert rows["spann", "NNType1"] == (
+        "1 of 5 (seed 2 at 7)",
+        "2 of 5 (seed 2 at 5, seed 4 at 12)",
+    )
+    assert rows["spann", "NNType0"] == ("0 of 5", "0 of 5")
+    assert len(rows) == 3 * len(ARCHS) and ("weighted_sum", "NNType0") not in rows
+    # runs made before the rates were recorded have no such table
+    assert "rates" not in {t.name for t in tables.comparison_tables(metrics())}
