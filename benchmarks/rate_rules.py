@@ -219,7 +219,7 @@ def thesis_small(run_dir):
     best = res.best or {}
     rows = []
     for a, alg in enumerate(res.algorithms):
-        has_rates = np.isfinite(res.history["low_delta"][:, a]).all()
+        has_rates = "repair" in algorithms.option_docs(algorithms.lookup(alg).options)
         low_best = (
             (best["delta"][a] < study.LOW_RATE) | (best["eta"][a] < study.LOW_RATE)
             if best
@@ -232,16 +232,21 @@ def thesis_small(run_dir):
                 "experiments": int(live[a].size),
                 "experiments_with_live_rates": int(live[a].sum()),
                 "best_genomes_with_a_rate_below_1e-3": int(low_best.sum()),
-                "final_mean_low_delta": float(np.mean(res.history["low_delta"][-1, a])),
-                "final_mean_low_eta": float(np.mean(res.history["low_eta"][-1, a])),
+                **{
+                    f"final_mean_{k}": float(np.mean(res.history[k][-1, a]))
+                    for k in ("low_delta", "low_eta", "bound_delta", "bound_eta")
+                },
             }
         )
     adaptive = [r for r in rows if r["self_adapted"]]
     kept = sum(r["experiments_with_live_rates"] for r in adaptive)
     total = sum(r["experiments"] for r in adaptive)
     repair = {
-        alg: (res.config.algorithms.get(alg) or {}).get("repair", algorithms.DEFAULT_REPAIR)
-        for alg in res.algorithms
+        r["algorithm"]: (res.config.algorithms.get(r["algorithm"]) or {}).get(
+            "repair", algorithms.DEFAULT_REPAIR
+        )
+        for r in rows
+        if r["self_adapted"]
     }
     return {
         "run": str(run_dir),
