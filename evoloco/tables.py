@@ -388,6 +388,13 @@ def rates_table(m: RunMetrics) -> Table | None:
     )
     if not rows:
         return None
+    data = tuple(
+        (alg, arch, seed, int(m.delta_collapse[a, t, s]), int(m.eta_collapse[a, t, s]))
+        for a, alg in enumerate(m.algorithms)
+        for t, arch in enumerate(m.architectures)
+        if np.isfinite(m.delta_collapse[a, t]).all()
+        for s, seed in enumerate(m.seeds)
+    )
     return Table(
         "rates",
         "Self-adapted rates: experiments whose rates collapsed, at which generation",
@@ -399,6 +406,8 @@ def rates_table(m: RunMetrics) -> Table | None:
             "column, or mutation as good as off (docs/self_adaptation.md). plots/rates.png "
             "shows the rates over the generations.",
         ),
+        ("algorithm", "architecture", "seed", "delta_collapsed_at", "eta_collapsed_at"),
+        data,
     )
 
 

@@ -122,8 +122,9 @@ def _has_colour(img, hex_colour, tol=0.08):
 def test_rates_table_gives_the_collapse(run_dir, tmp_path):
     path, hist = run_dir
     rows = (path / "tables" / "rates.csv").read_text().splitlines()
-    assert "spann,NNType1,1 of 5 (seed 2 at 4),0 of 5" in rows
-    assert "pde,NNType0,0 of 5,0 of 5" in rows
+    assert rows[0] == "algorithm,architecture,seed,delta_collapsed_at,eta_collapsed_at"
+    assert "spann,NNType1,2,4,0" in rows and "spann,NNType1,1,0,0" in rows  # 0: never
+    assert len(rows) == 1 + len(ALGS) * len(ARCHS) * len(SEEDS)
     assert "### Self-adapted rates" in (path / "comparisons.md").read_text()
     # a run directory from before the shares were recorded still reports, without that table
     old = {k: v for k, v in hist.items() if not k.startswith(("bound_", "low_"))}
