@@ -25,8 +25,9 @@ from evoloco.genome import Genome
 
 REF = np.array([1.1, 1.1], np.float32)
 ZDT_POP, ZDT_STEPS = 100, 199  # 100 + 199 x 100 = 20,000 evaluations, NSGA-II's 100 x 200
-# Measured on CPU (keys below): SPANN 0.861 against NSGA-II 0.868 (pymoo 0.6.2, defaults, seeds
-# 0 and 1); the Pareto-optimal front gives 0.877. Allowed: 3% below NSGA-II. PDE, whose children
+# Measured on CPU (keys below), under repair clip: SPANN 0.861 against NSGA-II 0.868 (pymoo
+# 0.6.2, defaults, seeds 0 and 1; the default floor: benchmarks/rate_rules.py); the
+# Pareto-optimal front gives 0.877. Allowed: 3% below NSGA-II. PDE, whose children
 # enter only if they dominate their main parent (one try per slot and generation), reached 0.54
 # and 0.43 with its quadruped-tuned rates (0.1, 0.01) (0.56 and 0.64 at (0.3, 0.01)): it is held
 # to 0.4 (the random initial population has no point inside the reference).
