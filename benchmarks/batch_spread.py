@@ -24,11 +24,11 @@ from pathlib import Path
 
 import jax
 import jax.numpy as jnp
-import mujoco
 import numpy as np
 import warp as wp
 from mujoco.mjx.third_party import mujoco_warp as mjw
 
+from benchmarks.step_breakdown import model_and_data
 from benchmarks.throughput import header
 from evoloco import rollout
 from evoloco.genome import Genome
@@ -101,14 +101,7 @@ def spread(run: Path, positions: int, steps: int, alone: int, seed: int) -> dict
 def stages(worlds: int, steps: int, seed: int) -> dict:
     """Identical worlds stepped eagerly: where they first part, stage by stage."""
     spec = rollout.spec_from_options(impl="warp")
-    mjm = rollout.mj_model(spec)
-    mjd = mujoco.MjData(mjm)
-    mjd.qpos[:] = rollout._home_qpos(mjm)
-    mujoco.mj_forward(mjm, mjd)
-    m = mjw.put_model(mjm)
-    d = mjw.put_data(mjm, mjd, nworld=worlds, **rollout.warp_sizes(worlds))
-    ctrl = np.random.default_rng(seed).uniform(-spec.max_speed, spec.max_speed, mjm.nu)
-    d.ctrl.assign(np.tile(ctrl, (worlds, 1)).astype(np.float32))
+    m, d = model_and_data(spec, worlds, seed, identical=True)
     rows = []
     for step in range(steps):
         mjw.step(m, d)

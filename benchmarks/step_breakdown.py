@@ -51,14 +51,22 @@ def _tiny(x: wp.array(dtype=float)):
     x[i] = x[i] * 0.999 + 0.001
 
 
-def replay_ms(graph, repeats: int) -> float:
-    """Mean wall milliseconds of one replay of `graph` (after 3 warm-up replays)."""
+def replay_ms(graph, repeats: int, streams=None) -> float:
+    """Mean wall milliseconds of one replay of `graph` (after 3 warm-up replays); a list of
+    graphs with `streams`: each replayed on its own stream, all of them one replay."""
+    graphs = graph if streams else [graph]
+    streams = streams or [None]
+
+    def replay():
+        for g, stream in zip(graphs, streams, strict=True):
+            wp.capture_launch(g, stream=stream)
+
     for _ in range(3):
-        wp.capture_launch(graph)
+        replay()
     wp.synchronize()
     t0 = time.perf_counter()
     for _ in range(repeats):
-        wp.capture_launch(graph)
+        replay()
     wp.synchronize()
     return (time.perf_counter() - t0) / repeats * 1e3
 
@@ -78,8 +86,9 @@ def floor(kernels: int, threads: int, repeats: int = 200) -> dict:
     }
 
 
-def model_and_data(spec, batch: int, seed: int = 0, disableflags: int = 0):
-    """mjw Model and Data of `batch` worlds at the home state, with a random constant command."""
+def model_and_data(spec, batch: int, seed: int = 0, disableflags: int = 0, identical=False):
+    """mjw Model and Data of `batch` worlds at the home state, with a random constant command
+    per world (`identical`: one command for every world)."""
     mjm = copy.deepcopy(rollout.mj_model(spec))
     mjm.opt.disableflags |= disableflags
     mjd = mujoco.MjData(mjm)
@@ -87,8 +96,9 @@ def model_and_data(spec, batch: int, seed: int = 0, disableflags: int = 0):
     mujoco.mj_forward(mjm, mjd)
     m = mjw.put_model(mjm)
     d = mjw.put_data(mjm, mjd, nworld=batch, **rollout.warp_sizes(batch))
-    ctrl = np.random.default_rng(seed).uniform(-spec.max_speed, spec.max_speed, (batch, mjm.nu))
-    d.ctrl.assign(ctrl.astype(np.float32))
+    rows = 1 if identical else batch
+    ctrl = np.random.default_rng(seed).uniform(-spec.max_speed, spec.max_speed, (rows, mjm.nu))
+    d.ctrl.assign(np.broadcast_to(ctrl, (batch, mjm.nu)).astype(np.float32))
     return m, d
 
 
@@ -159,17 +169,7 @@ def concurrent_groups(spec, batch: int, groups: int, repeats: int) -> dict:
         mjw.step(m, d)
         with wp.ScopedStream(streams[k]):
             captured.append(step_graph(m, d, spec.substeps))
-    wp.synchronize()
-    for _ in range(3):
-        for k in range(groups):
-            wp.capture_launch(captured[k], stream=streams[k])
-    wp.synchronize()
-    t0 = time.perf_counter()
-    for _ in range(repeats):
-        for k in range(groups):
-            wp.capture_launch(captured[k], stream=streams[k])
-    wp.synchronize()
-    ms = (time.perf_counter() - t0) / repeats * 1e3
+    ms = replay_ms(captured, repeats, streams)
     return {"groups": groups, "worlds_per_group": size, "control_step_ms": ms}
 
 

@@ -188,9 +188,9 @@ def warp_steps(substeps: int):
             one_step(m, d)
 
     names = dict(vars(forward), mjwarp=types.SimpleNamespace(step=repeated))
-    shim = forward._step_shim.__wrapped__
-    shim = types.FunctionType(shim.__code__, names, f"_step_x{substeps}_shim")
-    shim.__annotations__ = forward._step_shim.__wrapped__.__annotations__
+    one_shim = forward._step_shim.__wrapped__
+    shim = types.FunctionType(one_shim.__code__, names, f"_step_x{substeps}_shim")
+    shim.__annotations__ = one_shim.__annotations__
     names["_step_shim"] = ffi.format_args_for_warp(shim)
     impl = types.FunctionType(forward._step_jax_impl.__code__, names)
 

@@ -123,6 +123,8 @@ def make_study(
     batch = rollout.batch_size(devices.shard_size(evaluations * num_e * n, mesh.size), max_batch)
     phys = rollout.physics(spec, batch if spec.impl == "warp" else None)
     positions = repeated_positions(num_e * n, evaluations)
+    # copy k of genome i sits at batch position k * E * N + copy_of[k, i]
+    copy_of = np.arange(evaluations)[:, None], np.argsort(positions, axis=1)
     aggregate = {"mean": jnp.mean, "min": jnp.min}[getattr(evo, "aggregate", "mean")]
 
     def evaluate(populations: Genome, arch: jax.Array):
@@ -133,9 +135,7 @@ def make_study(
             flat, arch = jax.tree.map(lambda x: x[positions.ravel()], (flat, arch))
         fit = devices.evaluate_flat(phys, flat, arch, evo.steps, spec, batch, mesh)
         if evaluations > 1:
-            back = np.argsort(positions, axis=1)  # copy k of genome i sits at positions[k, back]
-            per = fit.distance.reshape(positions.shape)[np.arange(evaluations)[:, None], back]
-            failed = fit.failed.reshape(positions.shape)[np.arange(evaluations)[:, None], back]
+            per, failed = (x.reshape(positions.shape)[copy_of] for x in (fit.distance, fit.failed))
             fit = rollout.Fitness(
                 jnp.where(failed.any(0), 0.0, aggregate(per, axis=0)),
                 fit.hidden[: num_e * n],
