@@ -8,6 +8,8 @@ One env-step is one control step (`substeps` physics steps) of one creature. For
 and once: plain MuJoCo in C on all host cores via mujoco.batch with the same controller in NumPy.
 
   python -m benchmarks.throughput --impl jax --batches 1024,4096 --steps 200 --out results.json
+  python -m benchmarks.throughput --impl c --batches 32,128,1024 --steps 100 --c-batch 1024
+      (impl c: evaluate against plain C alone; no mjx_step rows)
 """
 
 import argparse
@@ -186,7 +188,7 @@ def bench_c(spec, batch, steps, nthread=0):
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--impl", default="jax", choices=("jax", "warp"))
+    parser.add_argument("--impl", default="jax", choices=("c", "jax", "warp"))
     parser.add_argument("--batches", default="1024,4096,16384,65536,131072")
     parser.add_argument("--steps", type=int, default=500)
     parser.add_argument("--iterations", type=int, default=None, help="solver iterations")
@@ -221,7 +223,7 @@ def main(argv=None):
         row = {"batch": batch}
         try:
             row["evaluate"] = bench_evaluate(spec, batch, args.steps, key)
-            if not args.skip_plain:
+            if not args.skip_plain and spec.impl != "c":  # impl c: plain C is c_mujoco
                 row["mjx_step"] = bench_mjx_step(spec, batch, args.steps)
                 row["mjx_step_diverse"] = bench_mjx_step(spec, batch, args.steps, diverse=True)
                 for name in ("mjx_step", "mjx_step_diverse"):

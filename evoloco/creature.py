@@ -37,7 +37,7 @@ LEG_SIGNS = {"BL": (-1, 1), "FL": (1, 1), "BR": (-1, -1), "FR": (1, -1)}  # (x s
 INTEGRATORS = ("euler", "implicit", "implicitfast", "rk4")
 SOLVERS = ("newton", "cg", "pgs")
 CONES = ("pyramidal", "elliptic")
-IMPLS = ("auto", "jax", "warp")
+IMPLS = ("auto", "c", "jax", "warp")
 _MJCF_NAMES = {
     "euler": "Euler",
     "implicit": "implicit",
@@ -88,9 +88,10 @@ class QuadrupedSpec:
     ls_iterations: int = 10
     tolerance: float = 1e-8
     cone: str = "pyramidal"
-    # MJX implementation: "jax" (anywhere), "warp" (NVIDIA GPUs; the CPU too, slowly) or "auto"
-    # (rollout.resolve_impl: Warp on an NVIDIA GPU where warp-lang is installed, 7x faster there
-    # on the thesis design, benchmarks/results/loop_*_h200.json; JAX elsewhere)
+    # physics implementation: "c" (plain MuJoCo through a host callback, evoloco.mujoco_c: the
+    # CPU), "jax" (MJX, anywhere), "warp" (MJX-Warp: NVIDIA GPUs; the CPU too, slowly) or "auto"
+    # (rollout.resolve_impl: C on the CPU, Warp on an NVIDIA GPU where warp-lang is installed, 7x
+    # faster there on the thesis design, benchmarks/results/loop_*_h200.json; JAX elsewhere)
     impl: str = "auto"
 
     def __post_init__(self):

@@ -71,6 +71,7 @@ def _nondominated_2d(objectives: jax.Array, valid: jax.Array) -> jax.Array:
     return jnp.zeros((n,), bool).at[order].set(sv & ~dominated)
 
 
+@jax.jit  # called eagerly too (the report's fronts): one compile, not one per operation
 def nondominated(objectives: jax.Array, valid: jax.Array | None = None) -> jax.Array:
     """Mask of the non-dominated rows (exact duplicates of a non-dominated row are all kept).
 

@@ -3,10 +3,12 @@
 it (the CLI keeps that cache in ~/.cache/evoloco/jax, see evoloco.cli) or keeps it for next time.
 
 On the CPU, XLA's backend optimisation level (LLVM's) is lowered (benchmarks/NOTES.md, "Compile
-time"): a program that simulates many creature-steps in a run (generation 0, the chunks of
-generations) compiles at level 1, about a third faster than the default and its code as fast; one
-that simulates few (BRIEF_WORK or fewer: the report's replay, a short study) at level 0, 3-4x
-faster, its code 2x slower. The level changes rounding, so results are bit for bit those of the
+time"): with MJX physics, a program that simulates many creature-steps in a run (generation 0, the
+chunks of generations) compiles at level 1, about a third faster than the default and its code as
+fast; one that simulates few (BRIEF_WORK or fewer: the report's replay, a short study) at level 0,
+3-4x faster, its code 2x slower. With the physics in C (impl "c", the CPU's default) every
+program compiles at level 0: what XLA compiles (controllers, algorithms) is a small share of the
+work. The level changes rounding, so results are bit for bit those of the
 same level only; an XLA_FLAGS that sets --xla_backend_optimization_level wins.
 """
 
@@ -29,15 +31,19 @@ BRIEF_LEVEL = 0  # compile 3-4x faster than the default, code 2x slower
 # At ~1,500 creature-steps/s (2 cores), level 0 saves ~15 s of compile and costs ~15 s of
 # simulation at 20,000 creature-steps.
 BRIEF_WORK = 20_000
+HOST_NOTE = ", not kept in the compile cache (JAX keeps no program that calls C MuJoCo on the host)"
 
 
-def cpu_options(creature_steps: int) -> dict[str, Any] | None:
+def cpu_options(creature_steps: int, impl: str) -> dict[str, Any] | None:
     """Compile options for a program that will simulate `creature_steps` (creatures x control
-    steps, over all its calls in this run): XLA's optimisation level on the CPU, BRIEF_LEVEL up
-    to BRIEF_WORK, else LONG_LEVEL; None on other backends or where XLA_FLAGS sets the level."""
+    steps, over all its calls in this run) with physics implementation `impl`: XLA's
+    optimisation level on the CPU, BRIEF_LEVEL up to BRIEF_WORK or where the physics runs in C
+    (impl "c": XLA compiles only the controllers and the algorithms), else LONG_LEVEL; None on
+    other backends or where XLA_FLAGS sets the level."""
     if jax.default_backend() != "cpu" or LEVEL in os.environ.get("XLA_FLAGS", ""):
         return None
-    return {LEVEL: BRIEF_LEVEL if creature_steps <= BRIEF_WORK else LONG_LEVEL}
+    brief = impl == "c" or creature_steps <= BRIEF_WORK
+    return {LEVEL: BRIEF_LEVEL if brief else LONG_LEVEL}
 
 
 def compile_program(
@@ -45,9 +51,11 @@ def compile_program(
     shapes: str,
     lower: Callable[[], jax.stages.Lowered],
     options: dict[str, Any] | None = None,
+    calls_host: bool = False,
 ) -> jax.stages.Compiled:
     """lower().compile(options), with a line before ("compiling NAME (SHAPES)") and one after
-    (seconds taken; from the persistent cache, kept in it, or not cached)."""
+    (seconds taken; from the persistent cache, kept in it, or not cached). `calls_host`: the
+    program calls back into Python (the physics of impl "c"), which JAX's cache never keeps."""
     log(f"compiling {name} ({shapes})")
     events: list[str] = []
 
@@ -62,7 +70,8 @@ def compile_program(
     finally:
         jax.monitoring.unregister_event_listener(listen)
     took = time.perf_counter() - start
-    log(f"compiled {name} in {took:.1f} s{cache_note(events)}")
+    note = HOST_NOTE if calls_host and jax.config.jax_compilation_cache_dir else cache_note(events)
+    log(f"compiled {name} in {took:.1f} s{note}")
     return compiled
 
 

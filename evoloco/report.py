@@ -434,7 +434,8 @@ def _replay_program(
         "the replay",
         f"1 creature x {steps} steps, recorded",
         lambda: rollout.trajectory.lower(phys, g, arch, steps, spec),
-        programs.cpu_options(replays * steps),
+        programs.cpu_options(replays * steps, spec.impl),
+        calls_host=spec.impl == "c",
     )
 
 

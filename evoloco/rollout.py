@@ -1,4 +1,5 @@
-"""Rollouts on MJX: genomes -> trajectories and fitness (SPEC section 3, DESIGN "rollout").
+"""Rollouts: genomes -> trajectories and fitness (SPEC section 3, DESIGN "rollout"), on MJX (impls
+"jax" and "warp") or plain MuJoCo in C (impl "c", evoloco.mujoco_c, the CPU's default).
 
 A control step reads the 12 controller inputs from the current state (joint angles from qpos,
 touch as `sensordata > 0` from the last physics step's contacts), runs the controller, sets the
@@ -8,8 +9,10 @@ last finite state, flagged `failed`, and given the worst f1 (distance 0).
 
 `simulate` and `evaluate` take physics options as QuadrupedSpec field names and look the compiled
 model up in a cache; `episode_batch` is the pure core that takes an explicit `Physics` (the
-mjx.Model and the home state), for use inside one's own jitted programs.
+mjx.Model, None for C, and the home state), for use inside one's own jitted programs.
 """
+
+from __future__ import annotations
 
 import contextlib
 import dataclasses
@@ -20,15 +23,18 @@ import io
 import os
 import sys
 import types
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from evoloco import controllers, creature
+from evoloco import controllers, creature, mujoco_c
 from evoloco.genome import Genome, num_active_hidden
+
+if TYPE_CHECKING:  # imported on first use: `_mjx`
+    from mujoco import mjx
 
 
 def _quiet_import_mjx():
@@ -64,8 +70,13 @@ def _warp_deterministic() -> None:
     warp.config.deterministic_max_records = 64
 
 
-_warp_deterministic()
-mjx = _quiet_import_mjx()
+@functools.cache
+def _mjx():
+    """mujoco.mjx, imported on first use (about 3 s: the C implementation does without it), Warp's
+    deterministic mode set first where asked for."""
+    _warp_deterministic()
+    return _quiet_import_mjx()
+
 
 NUM_SENSORS = 12
 
@@ -89,8 +100,8 @@ class Fitness(NamedTuple):
 class Physics(NamedTuple):
     """What an episode needs from the model. A pytree: pass it into jitted functions."""
 
-    model: mjx.Model
-    home: mjx.Data  # home state of one world (impl jax) or of a batch (impl warp)
+    model: mjx.Model | None  # None for impl "c": the host model is found by its spec
+    home: mjx.Data | mujoco_c.World  # one world (impls jax, c) or a batch (impl warp)
 
 
 @functools.lru_cache(maxsize=16)
@@ -110,10 +121,13 @@ def spec_from_options(**physics_options) -> creature.QuadrupedSpec:
 
 
 def resolve_impl(impl: str) -> str:
-    """The MJX implementation that "auto" stands for here: "warp" on an NVIDIA GPU where
-    warp-lang is installed (faster there: benchmarks/NOTES.md), else "jax"; others unchanged."""
+    """The implementation that "auto" stands for here, the fastest measured (benchmarks/NOTES.md):
+    "c" (plain MuJoCo through a host callback) on the CPU, "warp" on an NVIDIA GPU where
+    warp-lang is installed, else "jax"; others unchanged."""
     if impl != "auto":
         return impl
+    if jax.default_backend() == "cpu":
+        return "c"
     nvidia = any(d.platform == "gpu" and "NVIDIA" in d.device_kind for d in jax.devices())
     return "warp" if nvidia and importlib.util.find_spec("warp") is not None else "jax"
 
@@ -146,8 +160,10 @@ def physics(spec: creature.QuadrupedSpec, batch: int | None = None) -> Physics:
     if spec.impl == "auto":
         raise ValueError("physics needs a concrete impl: pass rollout.concrete(spec)")
     m = mj_model(spec)
+    if spec.impl == "c":
+        return Physics(None, mujoco_c.home(m, _home_qpos(m)))
     # MJX's default device, jax.devices()[0], belongs to another process on all hosts but one
-    model = mjx.put_model(m, device=jax.local_devices()[0], impl=spec.impl)
+    model = _mjx().put_model(m, device=jax.local_devices()[0], impl=spec.impl)
     return Physics(model, home_state(m, model, spec.impl, batch))
 
 
@@ -160,8 +176,12 @@ def home_state(
     def home_world(_):
         kw = warp_sizes(batch) if impl == "warp" else {}
         with _mjx_promotion():
-            d = mjx.make_data(m, device=jax.local_devices()[0], impl=impl, **kw).replace(qpos=qpos)
-            return mjx.forward(model, d)
+            d = (
+                _mjx()
+                .make_data(m, device=jax.local_devices()[0], impl=impl, **kw)
+                .replace(qpos=qpos)
+            )
+            return _mjx().forward(model, d)
 
     if impl == "warp":
         if batch is None:
@@ -207,7 +227,7 @@ def warp_steps(substeps: int):
     return step
 
 
-def sense(d: mjx.Data, qpos_index: np.ndarray) -> jax.Array:
+def sense(d: mjx.Data | mujoco_c.World, qpos_index: np.ndarray) -> jax.Array:
     """The 12 controller inputs of one world: joint angles x1..x8, binary touch x9..x12."""
     touch = (d.sensordata[8:NUM_SENSORS] > 0).astype(jnp.float32)
     return jnp.concatenate([d.qpos[qpos_index], touch])
@@ -227,16 +247,18 @@ def _episode(
     max_speed: float,
     qpos_index: np.ndarray,
     record: bool,
+    stepper: mujoco_c.Stepper | None = None,
 ):
-    """One world's episode; vmapped by callers. Returns (final carry, per-step records or None)."""
+    """One world's episode; vmapped by callers. Returns (final carry, per-step records or None).
+    `stepper`: impl "c"'s host side (then `model` is None and `home` a mujoco_c.World)."""
     num_hidden = g.rho.shape[-1]
 
     def physics_step(d, _):
         with _mjx_promotion():
-            return mjx.step(model, d), None
+            return _mjx().step(model, d), None
 
     def advance(d):
-        if d.impl == mjx.Impl.WARP:  # the substeps in one foreign call: `warp_steps`
+        if d.impl == _mjx().Impl.WARP:  # the substeps in one foreign call: `warp_steps`
             with _mjx_promotion():
                 return warp_steps(substeps)(model, d)
         return jax.lax.scan(physics_step, d, None, length=substeps)[0]
@@ -246,13 +268,18 @@ def _episode(
         x = sense(d, qpos_index)
         y, context = controllers.forward(g, arch, x, context)
         target = controllers.motor_targets(y, max_speed)
-        d_next = advance(d.replace(ctrl=target))
-        # a non-finite command fails the world too: Warp's clamps turn NaN into a bound
-        failed = failed | ~_finite(d_next) | ~jnp.isfinite(target).all()
-        d_next = d_next.replace(
-            qpos=jnp.where(failed, d.qpos, d_next.qpos),
-            qvel=jnp.where(failed, d.qvel, d_next.qvel),
-        )
+        if stepper is not None:  # plain MuJoCo: it warns of (and resets) a bad state
+            d_next, bad = mujoco_c.step(stepper, d.replace(ctrl=target))
+            failed = failed | bad | ~_finite(d_next) | ~jnp.isfinite(target).all()
+            d_next = jax.tree.map(lambda old, new: jnp.where(failed, old, new), d, d_next)
+        else:
+            d_next = advance(d.replace(ctrl=target))
+            # a non-finite command fails the world too: Warp's clamps turn NaN into a bound
+            failed = failed | ~_finite(d_next) | ~jnp.isfinite(target).all()
+            d_next = d_next.replace(
+                qpos=jnp.where(failed, d.qpos, d_next.qpos),
+                qvel=jnp.where(failed, d.qvel, d_next.qvel),
+            )
         out = (d_next.qpos, sense(d_next, qpos_index), target) if record else None
         return (d_next, context, failed), out
 
@@ -269,6 +296,7 @@ def _episode_of(spec: creature.QuadrupedSpec, steps: int, record: bool):
         max_speed=spec.max_speed,
         qpos_index=creature.joint_qpos_indices(mj_model(spec)),
         record=record,
+        stepper=mujoco_c.stepper(mj_model(spec), spec.substeps) if spec.impl == "c" else None,
     )
 
 

@@ -391,10 +391,11 @@ def _run(config: Config, run_dir: Path, resume: bool, stop: StopRequest | None, 
     )
     episodes = f"{creatures} creatures x {e.steps} steps"
     options = _compile_options(config, plan)
+    calls_host = rollout.resolve_impl(config.creature.impl) == "c"
     compiled = {}
     if state is None:
         compiled["generation 0"] = programs.compile_program(
-            "generation 0", f"evaluate {episodes}", study.init.lower, options[0]
+            "generation 0", f"evaluate {episodes}", study.init.lower, options[0], calls_host
         )
     for n in sorted(set(plan), reverse=True):
         compiled[f"{n} generations"] = programs.compile_program(
@@ -402,6 +403,7 @@ def _run(config: Config, run_dir: Path, resume: bool, stop: StopRequest | None, 
             f"a scan of propose, evaluate {episodes}, accept",
             lambda n=n: study.advance.lower(abstract, n),
             options[n],
+            calls_host,
         )
     max_batch = config.run.max_batch or rollout.default_max_batch()
     check_memory(compiled, config, max_batch)
@@ -435,8 +437,9 @@ def _compile_options(config: Config, plan: list[int]) -> dict[int, Any]:
     e, s = config.evolution, config.study
     experiments = len(s.algorithms) * len(s.architectures) * len(s.seeds)
     per_generation = experiments * e.population * e.steps
-    options = {n: programs.cpu_options(per_generation * n * plan.count(n)) for n in set(plan)}
-    return {**options, 0: programs.cpu_options(per_generation)}
+    impl = rollout.resolve_impl(config.creature.impl)
+    options = {n: programs.cpu_options(per_generation * n * plan.count(n), impl) for n in set(plan)}
+    return {**options, 0: programs.cpu_options(per_generation, impl)}
 
 
 def _stop_at(config: Config, start: int) -> int:

@@ -17,7 +17,7 @@ from collections.abc import Mapping
 import jax
 import jax.numpy as jnp
 import numpy as np
-import scipy.stats
+import scipy.special  # the t distribution (scipy.stats.t wraps these; 1 s less to import)
 
 ALPHAS = (0.05, 0.01)
 
@@ -52,16 +52,16 @@ def paired_ttest(x1, x2, axis: int = -1):
 
 def critical_value(n: int, alpha: float = 0.05) -> float:
     """Two-tailed critical |t| for N paired repeats (df = N - 1): 2.262 at N = 10, alpha 0.05."""
-    return float(scipy.stats.t.ppf(1.0 - alpha / 2.0, n - 1))
+    return float(scipy.special.stdtrit(n - 1, 1.0 - alpha / 2.0))  # scipy.stats.t.ppf
 
 
 def p_value(t: float, n: int) -> float:
-    """Two-tailed p of t for N paired repeats, from scipy's t distribution at df = N - 1
-    (nan for a nan t or N < 2; 0 for an infinite t)."""
+    """Two-tailed p of t for N paired repeats, from the t distribution at df = N - 1 (scipy's
+    Student t CDF; nan for a nan t or N < 2; 0 for an infinite t)."""
     t = float(t)
     if n < 2 or np.isnan(t):
         return float("nan")
-    return float(2.0 * scipy.stats.t.sf(abs(t), n - 1))
+    return float(2.0 * scipy.special.stdtr(n - 1, -abs(t)))  # scipy.stats.t.sf(|t|)
 
 
 def significance(t: float, n: int) -> str:

@@ -28,6 +28,8 @@ import numpy as np
 import pytest
 import yaml
 
+from evoloco import programs
+
 # imageio starts ffmpeg with fork+exec, which JAX (imported here) warns about needlessly
 pytestmark = pytest.mark.filterwarnings("ignore:os.fork:RuntimeWarning")
 GENERATIONS = 8
@@ -187,8 +189,8 @@ def test_resolved_config_and_versions(reference):
         "seeds": [0, 1], "architectures": ["NNType0", "NNType3"], "algorithms": ["spann", "pde"]
     }  # fmt: skip
     assert c["creature"]["timestep"] > 0 and "friction" in c["creature"]
-    # the default impl "auto" is recorded as what it chose on this machine (a CPU: MJX-JAX)
-    assert c["creature"]["impl"] == "jax"
+    # the default impl "auto" is recorded as what it chose on this machine (a CPU: plain C)
+    assert c["creature"]["impl"] == "c"
     v = json.loads((run / "versions.json").read_text())
     for dist in ("jax", "jaxlib", "mujoco", "mujoco-mjx", "numpy"):
         assert v[dist] == importlib.metadata.version(dist)
@@ -429,9 +431,10 @@ def test_resume_equals_one_uninterrupted_run_and_shows_progress(stopped, referen
     assert f"{GENERATIONS}/{GENERATIONS}" in tty and "best f1" in tty and "<" in tty, tty
 
 
-def test_programs_compile_in_sight_and_are_cached(reference, stopped):
-    """Each program is named with its shapes as it starts compiling, then comes its time and that
-    the compile cache keeps it; a second run of the same shapes takes them from the cache."""
+def test_programs_compile_in_sight(reference, stopped):
+    """Each program is named with its shapes as it starts compiling, then comes its time and what
+    the compile cache does with it: nothing, for programs that call C MuJoCo (the CPU's physics);
+    JAX's cache itself is checked in tests/test_runner.py."""
     first, again = reference[1].stderr.splitlines(), stopped[1].stderr.splitlines()
     assert "evoloco: compiling generation 0 (evaluate 64 creatures x 20 steps)" in first, first
     assert "evoloco: compiling the replay (1 creature x 20 steps, recorded)" in first, first
@@ -439,11 +442,12 @@ def test_programs_compile_in_sight_and_are_cached(reference, stopped):
     def compiled(lines, name):
         return next(ln for ln in lines if ln.startswith(f"evoloco: compiled {name} in "))
 
-    for name in ("generation 0", "2 generations", "the replay"):
-        # from the cache where EVOLOCO_TEST_CACHE kept it from an earlier session, else kept in it
-        assert "compile cache" in compiled(first, name), first
-    for name in ("generation 0", "2 generations"):
-        assert compiled(again, name).endswith(", from the compile cache"), again
+    for lines, names in (
+        (first, ("generation 0", "2 generations", "the replay")),
+        (again, ("generation 0", "2 generations")),
+    ):
+        for name in names:
+            assert compiled(lines, name).endswith(programs.HOST_NOTE), lines
 
 
 def _signal_after_first_checkpoint(name, signum, env, work):

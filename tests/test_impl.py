@@ -7,11 +7,11 @@ import pytest
 from evoloco import creature, genome, rollout
 
 
-def test_auto_is_jax_without_an_nvidia_gpu():
-    if any(d.platform == "gpu" for d in jax.devices()):
-        pytest.skip("this machine has a GPU")
-    assert rollout.resolve_impl("auto") == "jax"
-    assert rollout.spec_from_options(impl="auto").impl == "jax"
+def test_auto_is_c_on_the_cpu():
+    if jax.default_backend() != "cpu":
+        pytest.skip("this machine computes on an accelerator")
+    assert rollout.resolve_impl("auto") == "c"
+    assert rollout.spec_from_options(impl="auto").impl == "c"
     assert rollout.concrete(creature.QuadrupedSpec(impl="warp")).impl == "warp"
 
 

@@ -121,7 +121,10 @@ def test_run_directory_readers_do_not_import_the_runner():
 
 
 def _import_without_warp(verbose: str) -> subprocess.CompletedProcess:
-    code = "import sys; sys.modules['warp'] = None; from evoloco import rollout, study, runner"
+    code = (
+        "import sys; sys.modules['warp'] = None; from evoloco import rollout, study, runner; "
+        "rollout._mjx()"  # mujoco.mjx, imported on first use
+    )
     env = dict(os.environ, EVOLOCO_VERBOSE=verbose, JAX_PLATFORMS="cpu")
     return subprocess.run(
         [sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300

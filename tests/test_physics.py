@@ -16,7 +16,7 @@ from tests.reference import c_distances, c_episode
 
 STEPS = 100  # every MJX call in this file shares one compiled shape
 N = 16
-SPEC = rollout.concrete(creature.QuadrupedSpec())  # "auto" resolved: MJX-JAX on a CPU
+SPEC = creature.QuadrupedSpec(impl="jax")  # MJX; impl "c" is C itself (tests/test_mujoco_c.py)
 
 
 @pytest.fixture(scope="module")
@@ -96,7 +96,7 @@ def random_population():
 
 @pytest.fixture(scope="module")
 def mjx_fitness(random_population):
-    return rollout.evaluate(random_population, 3, steps=STEPS)
+    return rollout.evaluate(random_population, 3, steps=STEPS, impl=SPEC.impl)
 
 
 def test_mjx_distances_rank_like_c(model, random_population, mjx_fitness):
@@ -130,8 +130,8 @@ def test_mjx_drop_comes_to_rest(model):
 def test_mjx_extreme_weights_zero_commands(random_population):
     scaled = random_population._replace(omega=20 * random_population.omega)
     zero = _stack([_zero_genome()] * N)
-    f_scaled = rollout.evaluate(scaled, jnp.arange(N) % 4, steps=STEPS)
-    f_zero = rollout.evaluate(zero, 0, steps=STEPS)
+    f_scaled = rollout.evaluate(scaled, jnp.arange(N) % 4, steps=STEPS, impl=SPEC.impl)
+    f_zero = rollout.evaluate(zero, 0, steps=STEPS, impl=SPEC.impl)
     assert not np.any(f_scaled.failed)
     assert np.all(np.isfinite(f_scaled.distance))
     assert np.all(f_scaled.distance < 0.2)  # 2 s at most 10 cm/s: no launch

@@ -3,6 +3,9 @@ of its programs, history joins, resume of older checkpoints."""
 
 import functools
 import json
+import os
+import subprocess
+import sys
 import types
 from typing import NamedTuple
 
@@ -61,15 +64,17 @@ def test_check_memory_refuses_in_one_line(monkeypatch):
 
 def test_cpu_compile_level_follows_the_work(monkeypatch):
     monkeypatch.setenv("XLA_FLAGS", "--xla_force_host_platform_device_count=1")
-    brief, long = programs.cpu_options(programs.BRIEF_WORK), programs.cpu_options(10**9)
+    brief = programs.cpu_options(programs.BRIEF_WORK, "jax")
+    long = programs.cpu_options(10**9, "jax")
     assert brief == {"xla_backend_optimization_level": 0}
     assert long == {"xla_backend_optimization_level": 1}
+    assert programs.cpu_options(10**9, "c") == brief  # XLA compiles no physics there
     x = jnp.linspace(0.0, 1.0, 64)
     for options in (brief, long):  # XLA knows the option: a wrong name would raise here
         out = jax.jit(jnp.sin).lower(x).compile(options)(x)
         np.testing.assert_allclose(out, np.sin(np.linspace(0.0, 1.0, 64)), rtol=1e-6)
     monkeypatch.setenv("XLA_FLAGS", "--xla_backend_optimization_level=3")
-    assert programs.cpu_options(1) is None  # the user's level wins
+    assert programs.cpu_options(1, "jax") is None  # the user's level wins
 
 
 def test_history_resumed_from_an_older_checkpoint_gets_nan_for_new_fields():
@@ -111,3 +116,31 @@ def test_format_1_checkpoint_resumes_only_where_its_rate_rule_is_named(tmp_path)
     _format_1_checkpoint(tmp_path / "b.npz", named)
     state, _ = rundir.load_checkpoint(tmp_path / "b.npz", _TinyState(np.int32(0)), named)
     assert int(state.generation) == 0
+
+
+def test_compile_lines_say_what_the_compile_cache_did(tmp_path):
+    # a fresh process with an empty persistent cache: the first compile is kept, the second
+    # (in-memory caches cleared) comes from it; a program that calls the host is never kept
+    code = """
+import jax, jax.numpy as jnp, numpy as np
+from evoloco import programs
+jax.config.update("jax_compilation_cache_dir", {cache!r})
+jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+f = jax.jit(lambda x: jnp.sin(x) * 2)
+x = jnp.ones(8)
+programs.compile_program("f", "8", lambda: f.lower(x))
+jax.clear_caches()
+programs.compile_program("f", "8", lambda: f.lower(x))
+host = jax.jit(lambda x: jax.pure_callback(np.cos, x, x))
+programs.compile_program("host", "8", lambda: host.lower(x), calls_host=True)
+""".format(cache=str(tmp_path / "jax"))
+    env = dict(os.environ, JAX_PLATFORMS="cpu")
+    proc = subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300
+    )
+    assert proc.returncode == 0, proc.stderr
+    lines = [ln for ln in proc.stderr.splitlines() if ln.startswith("evoloco: compiled ")]
+    assert lines[0].endswith(f"kept in the compile cache {tmp_path / 'jax'} for next time"), lines
+    assert lines[1].endswith(", from the compile cache"), lines
+    assert lines[2].endswith(programs.HOST_NOTE), lines

@@ -142,7 +142,7 @@ def test_repeated_evaluations_aggregate_the_copies(aggregate):
     population = jax.tree.map(lambda x: x[0], study.populations(state0))
     genome_at = [(p - c * n // k) % n for c in range(k) for p in range(n)]
     batch = jax.tree.map(lambda x: x[np.array(genome_at)], population)
-    distance = np.asarray(rollout.evaluate(batch, 2, steps=steps).distance)
+    distance = np.asarray(rollout.evaluate(batch, 2, steps=steps, impl="jax").distance)
     per_genome = np.zeros((k, n))
     for i, g in enumerate(genome_at):
         per_genome[i // n, g] = distance[i]
