@@ -1,27 +1,29 @@
 """Plain MuJoCo (C) inside jitted programs: the physics implementation "c", the CPU's default.
 
 A control step's substeps run in C for every world of a batch through one host callback
-(jax.pure_callback), the worlds spread over the process's cores. A world's state travels through
-the program as the bits of MuJoCo's float64 integration state (mjSTATE_INTEGRATION: time, qpos,
-qvel, act, the solver's warm start, ...) held as uint32 pairs (JAX computes in float32), so an
-episode goes exactly as one mj_step loop in C goes: the same numbers bit for bit, whatever the
-batch, a world's place in it, the thread count or the sharding. Nothing of it is compiled by XLA.
+(jax.pure_callback), the worlds spread over the process's cores by mujoco.batch. A world's state
+travels through the program as the bits of MuJoCo's float64 integration state
+(mjSTATE_INTEGRATION: time, qpos, qvel, act, the solver's warm start, ...) held as uint32 pairs
+(JAX computes in float32), so an episode goes exactly as one mj_step loop in C goes: the same
+numbers bit for bit, whatever the batch, a world's place in it, the thread count or the sharding.
+Nothing of it is compiled by XLA.
 
 A world fails where MuJoCo meets a bad qpos, qvel, qacc or ctrl (it warns and resets the world;
-the episode keeps the world's last good state) or its state does not fit float32.
+the episode keeps the world's last good state; the warning is not printed or logged) or its state
+does not fit float32.
 """
 
 from __future__ import annotations
 
-import concurrent.futures
 import functools
 import os
-import queue
+import threading
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import mujoco
+import mujoco.batch
 import numpy as np
 
 STATE = mujoco.mjtState.mjSTATE_INTEGRATION
@@ -34,8 +36,7 @@ BAD = tuple(
         mujoco.mjtWarning.mjWARN_BADCTRL,
     )
 )
-# worlds per task handed to a thread: fewer tasks than worlds keeps Python's share small
-WORLDS_PER_TASK = 16
+_LOCK = threading.Lock()
 
 
 class World(NamedTuple):
@@ -61,70 +62,48 @@ def num_threads() -> int:
 
 
 class Stepper:
-    """`substeps` mj_step calls for a batch of worlds: the host side of `step`."""
+    """`substeps` mj_step calls for a batch of worlds: the host side of `step`, on
+    mujoco.batch.Batch (MuJoCo's own thread pool over simulations, bit-identical to one MjData per
+    world at any thread count)."""
 
     def __init__(self, m: mujoco.MjModel, substeps: int, threads: int | None = None):
         self.m, self.substeps = m, substeps
         self.size = mujoco.mj_stateSize(m, STATE)
-        self.datas: queue.SimpleQueue[mujoco.MjData] = queue.SimpleQueue()
         self.threads = num_threads() if threads is None else threads
-        self.pool = (
-            concurrent.futures.ThreadPoolExecutor(self.threads, thread_name_prefix="evoloco-c")
-            if self.threads > 1
-            else None
-        )
-
-    def _run(self, rows: range, state, ctrl, out) -> None:
-        """Step worlds `rows` of `state` (B, S) float64 under `ctrl` (B, nu) into `out`."""
-        m = self.m
-        try:
-            d = self.datas.get_nowait()
-        except queue.Empty:
-            d = mujoco.MjData(m)
-        new_state, qpos, qvel, sensordata, bad = out
-        warning = d.warning
-        for i in rows:
-            mujoco.mj_setState(m, d, state[i], STATE)
-            d.ctrl[:] = ctrl[i]
-            before = [warning[w].number for w in BAD]
-            mujoco.mj_step(m, d, self.substeps)
-            bad[i] = [warning[w].number for w in BAD] != before
-            mujoco.mj_getState(m, d, new_state[i], STATE)
-            qpos[i], qvel[i], sensordata[i] = d.qpos, d.qvel, d.sensordata
-        self.datas.put(d)
+        self.batches: dict[int, mujoco.batch.Batch] = {}  # by number of worlds
 
     def __call__(self, state: np.ndarray, ctrl: np.ndarray):
         """state (..., 2 S) uint32, ctrl (..., nu) float32 -> the World after the substeps
         (without its ctrl) and bad (...,) bool, as NumPy arrays of the same leading shape."""
         lead = state.shape[:-1]
-        s = np.ascontiguousarray(state).reshape(-1, 2 * self.size).view(np.float64)
+        rows = np.ascontiguousarray(state).reshape(-1, 2 * self.size).view(np.float64)
         u = np.broadcast_to(ctrl, lead + ctrl.shape[-1:]).reshape(-1, self.m.nu)
-        b = s.shape[0]
-        m = self.m
-        out = (
-            np.empty_like(s),
-            np.empty((b, m.nq)),
-            np.empty((b, m.nv)),
-            np.empty((b, m.nsensordata)),
-            np.zeros(b, bool),
-        )
-        tasks = [range(i, min(i + WORLDS_PER_TASK, b)) for i in range(0, b, WORLDS_PER_TASK)]
-        if self.pool is None or len(tasks) == 1:
-            for rows in tasks:
-                self._run(rows, s, u, out)
-        else:
-            for done in [self.pool.submit(self._run, rows, s, u, out) for rows in tasks]:
-                done.result()
-        new_state, qpos, qvel, sensordata, bad = out
-        with np.errstate(over="ignore"):  # a value beyond float32 becomes inf: the world fails
-            floats = [
-                x.astype(np.float32).reshape(lead + x.shape[1:]) for x in (qpos, qvel, sensordata)
-            ]
-        return (
-            new_state.view(np.uint32).reshape(lead + (2 * self.size,)),
-            *floats,
-            bad.reshape(lead),
-        )
+        with _LOCK:  # one batch call at a time (devices of a sharded study call at once)
+            sims = self.batches.get(len(rows))
+            if sims is None:
+                sims = self.batches[len(rows)] = mujoco.batch.Batch(
+                    self.m, len(rows), nthread=self.threads
+                )
+                sims.bind("sensordata")  # an output is copied out from the next call on
+            sims.state[:] = rows
+            sims.bind("ctrl")[:] = u
+            sims.warning[:] = 0
+            previous = mujoco.get_mju_user_warning()
+            mujoco.set_mju_user_warning(_ignore)  # the world fails instead: no print, no log file
+            try:
+                sims.step(nstep=self.substeps)
+            finally:
+                mujoco.set_mju_user_warning(previous)
+            new_state = sims.state.copy()
+            bad = sims.warning[:, BAD, 1].any(axis=1)
+            fields = [sims.bind(name) for name in ("qpos", "qvel", "sensordata")]
+            with np.errstate(over="ignore"):  # beyond float32: inf, and the world fails
+                floats = [x.astype(np.float32).reshape(lead + x.shape[1:]) for x in fields]
+        return (new_state.view(np.uint32).reshape(state.shape), *floats, bad.reshape(lead))
+
+
+def _ignore(message: str) -> None:
+    """MuJoCo's warnings while it steps (a bad state: the world is flagged failed instead)."""
 
 
 @functools.lru_cache(maxsize=16)

@@ -78,7 +78,8 @@ def test_thread_count_does_not_change_a_bit(model):
     np.testing.assert_array_equal(one[1][5], d.qpos.astype(np.float32))
 
 
-def test_a_bad_state_or_command_fails_the_world(model, population):
+def test_a_bad_state_or_command_fails_the_world(model, population, tmp_path, monkeypatch, capfd):
+    monkeypatch.chdir(tmp_path)
     home = jax.tree.map(np.asarray, mujoco_c.home(model, model.key_qpos[0]))
     state = home.state.view(np.float64).copy()
     state[1 + model.nq + 2] = np.nan  # qvel[2] (the state is time, qpos, qvel, ...)
@@ -86,6 +87,8 @@ def test_a_bad_state_or_command_fails_the_world(model, population):
     _, qpos, _, _, bad = mujoco_c.Stepper(model, 4, threads=1)(states, np.zeros((2, 8), np.float32))
     assert list(bad) == [False, True]
     assert np.isfinite(qpos).all()  # MuJoCo reset the bad world; the episode keeps its last state
+    # MuJoCo's warning is not printed, nor logged to MUJOCO_LOG.TXT in the working directory
+    assert "WARNING" not in "".join(capfd.readouterr()) and not list(tmp_path.iterdir())
     broken = population._replace(omega=population.omega.at[1].set(jnp.nan))
     fit = rollout.evaluate(broken, 3, steps=10, impl="c")
     assert bool(fit.failed[1]) and float(fit.distance[1]) == 0.0
