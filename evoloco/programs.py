@@ -1,6 +1,7 @@
-"""Compiling the programs a run uses, ahead of time and in sight: one progress line per program
-(what it is, its shapes), then how long it took and whether JAX's persistent compile cache gave
-it (the CLI keeps that cache in ~/.cache/evoloco/jax, see evoloco.cli) or keeps it for next time.
+"""Compiling the programs a run uses, ahead of time, at once and in sight: one progress line per
+program (what it is, its shapes), then how long it took and whether JAX's persistent compile cache
+gave it (the CLI keeps that cache in ~/.cache/evoloco/jax, see evoloco.cli) or keeps it for next
+time.
 
 On the CPU, XLA's backend optimisation level (LLVM's) is lowered (benchmarks/NOTES.md, "Compile
 time"): with MJX physics, a program that simulates many creature-steps in a run (generation 0, the
@@ -14,10 +15,12 @@ same level only; an XLA_FLAGS that sets --xla_backend_optimization_level wins.
 
 from __future__ import annotations
 
+import concurrent.futures
 import os
+import threading
 import time
-from collections.abc import Callable
-from typing import Any
+from collections.abc import Callable, Sequence
+from typing import Any, NamedTuple
 
 import jax
 
@@ -31,7 +34,7 @@ BRIEF_LEVEL = 0  # compile 3-4x faster than the default, code 2x slower
 # At ~1,500 creature-steps/s (2 cores), level 0 saves ~15 s of compile and costs ~15 s of
 # simulation at 20,000 creature-steps.
 BRIEF_WORK = 20_000
-HOST_NOTE = ", not kept in the compile cache (JAX keeps no program that calls C MuJoCo on the host)"
+HOST_NOTE = ", not cached: it calls C MuJoCo on the host (JAX caches no such program)"
 
 
 def cpu_options(creature_steps: int, impl: str) -> dict[str, Any] | None:
@@ -46,33 +49,54 @@ def cpu_options(creature_steps: int, impl: str) -> dict[str, Any] | None:
     return {LEVEL: BRIEF_LEVEL if brief else LONG_LEVEL}
 
 
-def compile_program(
-    name: str,
-    shapes: str,
-    lower: Callable[[], jax.stages.Lowered],
-    options: dict[str, Any] | None = None,
-    calls_host: bool = False,
-) -> jax.stages.Compiled:
-    """lower().compile(options), with a line before ("compiling NAME (SHAPES)") and one after
-    (seconds taken; from the persistent cache, kept in it, or not cached). `calls_host`: the
-    program calls back into Python (the physics of impl "c"), which JAX's cache never keeps."""
-    log(f"compiling {name} ({shapes})")
-    events: list[str] = []
+class Program(NamedTuple):
+    """A program to compile: its name and shapes (for the progress lines), how to lower it, its
+    compile options (`cpu_options`), and whether it calls back into Python (the physics of impl
+    "c"), which JAX's persistent cache never keeps."""
+
+    name: str
+    shapes: str
+    lower: Callable[[], jax.stages.Lowered]
+    options: dict[str, Any] | None = None
+    calls_host: bool = False
+
+
+def compile_programs(programs: Sequence[Program]) -> dict[str, jax.stages.Compiled]:
+    """{name: compiled} of `programs`: each lowered in turn (tracing holds Python's lock), then all
+    compiled at once, a thread each (XLA compiles without that lock). A line as each starts
+    ("compiling NAME (SHAPES)") and one as each ends: its seconds from lowering to compiled, and
+    whether it came from the persistent cache, is kept in it, or is not cached."""
+    events: dict[int, list[str]] = {}  # by compiling thread
 
     def listen(event: str, **_: Any) -> None:
         if event in (CACHE_HIT, CACHE_MISS):
-            events.append(event)
+            events.setdefault(threading.get_ident(), []).append(event)
 
-    start = time.perf_counter()
+    def build(program: Program, lowered: jax.stages.Lowered, start: float) -> jax.stages.Compiled:
+        mine = events[threading.get_ident()] = []
+        compiled = lowered.compile(program.options)
+        took = time.perf_counter() - start
+        cached = program.calls_host and jax.config.jax_compilation_cache_dir
+        log(f"compiled {program.name} in {took:.1f} s{HOST_NOTE if cached else cache_note(mine)}")
+        return compiled
+
     jax.monitoring.register_event_listener(listen)
     try:
-        compiled = lower().compile(options)
+        with concurrent.futures.ThreadPoolExecutor(max(1, len(programs))) as pool:
+            pending = {}
+            for program in programs:
+                log(f"compiling {program.name} ({program.shapes})")
+                start = time.perf_counter()
+                pending[program.name] = pool.submit(build, program, program.lower(), start)
+            return {name: done.result() for name, done in pending.items()}
     finally:
         jax.monitoring.unregister_event_listener(listen)
-    took = time.perf_counter() - start
-    note = HOST_NOTE if calls_host and jax.config.jax_compilation_cache_dir else cache_note(events)
-    log(f"compiled {name} in {took:.1f} s{note}")
-    return compiled
+
+
+def compile_program(*args: Any, **kwargs: Any) -> jax.stages.Compiled:
+    """One program's compile_programs: the arguments are Program's."""
+    program = Program(*args, **kwargs)
+    return compile_programs([program])[program.name]
 
 
 def cache_note(events: list[str]) -> str:

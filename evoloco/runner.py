@@ -18,6 +18,7 @@ needs, what there is and what to change, instead of running out of memory or swa
 from __future__ import annotations
 
 import contextlib
+import functools
 import importlib.metadata
 import os
 import platform
@@ -392,19 +393,24 @@ def _run(config: Config, run_dir: Path, resume: bool, stop: StopRequest | None, 
     episodes = f"{creatures} creatures x {e.steps} steps"
     options = _compile_options(config, plan)
     calls_host = rollout.resolve_impl(config.creature.impl) == "c"
-    compiled = {}
+    todo = []
     if state is None:
-        compiled["generation 0"] = programs.compile_program(
-            "generation 0", f"evaluate {episodes}", study.init.lower, options[0], calls_host
+        todo.append(
+            programs.Program(
+                "generation 0", f"evaluate {episodes}", study.init.lower, options[0], calls_host
+            )
         )
     for n in sorted(set(plan), reverse=True):
-        compiled[f"{n} generations"] = programs.compile_program(
-            f"{n} generations",
-            f"a scan of propose, evaluate {episodes}, accept",
-            lambda n=n: study.advance.lower(abstract, n),
-            options[n],
-            calls_host,
+        todo.append(
+            programs.Program(
+                f"{n} generations",
+                f"a scan of propose, evaluate {episodes}, accept",
+                functools.partial(study.advance.lower, abstract, n),
+                options[n],
+                calls_host,
+            )
         )
+    compiled = programs.compile_programs(todo)
     max_batch = config.run.max_batch or rollout.default_max_batch()
     check_memory(compiled, config, max_batch)
 

@@ -120,7 +120,8 @@ def test_format_1_checkpoint_resumes_only_where_its_rate_rule_is_named(tmp_path)
 
 def test_compile_lines_say_what_the_compile_cache_did(tmp_path):
     # a fresh process with an empty persistent cache: the first compile is kept, the second
-    # (in-memory caches cleared) comes from it; a program that calls the host is never kept
+    # (in-memory caches cleared, beside a new program) comes from it; a program that calls the
+    # host is never kept
     code = """
 import jax, jax.numpy as jnp, numpy as np
 from evoloco import programs
@@ -131,7 +132,10 @@ f = jax.jit(lambda x: jnp.sin(x) * 2)
 x = jnp.ones(8)
 programs.compile_program("f", "8", lambda: f.lower(x))
 jax.clear_caches()
-programs.compile_program("f", "8", lambda: f.lower(x))
+g = jax.jit(lambda x: jnp.cos(x) + 1)
+# at once, on two threads: each line tells its own program's cache events
+programs.compile_programs([programs.Program("f", "8", lambda: f.lower(x)),
+                           programs.Program("g", "8", lambda: g.lower(x))])
 host = jax.jit(lambda x: jax.pure_callback(np.cos, x, x))
 programs.compile_program("host", "8", lambda: host.lower(x), calls_host=True)
 """.format(cache=str(tmp_path / "jax"))
@@ -141,6 +145,8 @@ programs.compile_program("host", "8", lambda: host.lower(x), calls_host=True)
     )
     assert proc.returncode == 0, proc.stderr
     lines = [ln for ln in proc.stderr.splitlines() if ln.startswith("evoloco: compiled ")]
-    assert lines[0].endswith(f"kept in the compile cache {tmp_path / 'jax'} for next time"), lines
-    assert lines[1].endswith(", from the compile cache"), lines
-    assert lines[2].endswith(programs.HOST_NOTE), lines
+    kept = f"kept in the compile cache {tmp_path / 'jax'} for next time"
+    assert lines[0].startswith("evoloco: compiled f in") and lines[0].endswith(kept), lines
+    line = {ln.split()[2]: ln for ln in lines[1:3]}
+    assert line["f"].endswith(", from the compile cache") and line["g"].endswith(kept), lines
+    assert lines[3].endswith(programs.HOST_NOTE), lines
