@@ -21,7 +21,7 @@ creature:
   ls_iterations: 10
   tolerance: 1.0e-08
   cone: pyramidal
-  impl: jax
+  impl: c
 evolution: {population: 30, generations: 15, steps: 100, num_hidden: 15, evaluations: 1,
   aggregate: mean}
 study:
@@ -30,5 +30,5 @@ study:
   algorithms: [spann]
 algorithms: {}
 run: {out_dir: runs, name: null, chunk: 5, max_batch: null, devices: null, checkpoint_every: 10,
-  stop_after: null, video: true, plots: true, progress: true, video_width: 640, video_height: 480,
+  stop_after: null, video: true, plots: true, progress: false, video_width: 640, video_height: 480,
   fps: 30}
