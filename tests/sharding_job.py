@@ -5,6 +5,7 @@
 
 Warp, through runner.run: a reference run on 1 device ("one"); a run on 4 devices stopped at
 generation 2 ("four"), whose copies resume on 1 ("four_then_1") and on 2 ("four_then_2").
+Plain C (impl c): the same run on 1 and on 4 devices ("c_1", "c_4").
 MJX-JAX: a study's generation 0 on 1 and on 4 devices (objectives, shardings, the collectives of
 the compiled program).
 XLA_FLAGS (--xla_force_host_platform_device_count) and JAX_PLATFORMS come from the caller.
@@ -55,6 +56,12 @@ def warp_runs(out_dir: Path) -> None:
         runner.run(resumed, path, resume=True)
 
 
+def c_runs(out_dir: Path) -> None:
+    """Plain C (impl c): the same tiny study on 1 and on 4 devices."""
+    for count in (1, 4):
+        runner.run(tiny(out_dir, f"c_{count}", "creature.impl=c", f"run.devices={count}"))
+
+
 def jax_study() -> dict:
     """MJX-JAX generation 0 of 2 seeds x 7 = 14 creatures (4 per device on 4, 2 of padding)."""
     cfg = types.SimpleNamespace(
@@ -90,4 +97,5 @@ if __name__ == "__main__":
     else:
         out = Path(sys.argv[1])
         warp_runs(out)
+        c_runs(out)
         (out / "result.json").write_text(json.dumps({"jax": jax_study()}))

@@ -1,6 +1,6 @@
 """One study over several devices (evoloco.devices): 4 forced CPU host devices in a subprocess.
 
-MJX-Warp simulates every world alone (batch-invariant), so 4 devices, 2 and 1 must give
+MJX-Warp and plain C simulate every world alone (batch-invariant), so 4 devices, 2 and 1 must give
 bit-identical histories, checkpoints and best genomes, and a run checkpointed on 4 devices
 resumes on 1 and on 2 to the same bits. MJX-JAX rounds its batched solver differently for
 another batch size, so 4 devices match 1 to float rounding only (atol 1e-5 m on f1). The
@@ -74,6 +74,13 @@ def test_warp_on_4_devices_is_bit_identical_to_1_and_resumes_on_1_and_on_2(job):
     np.testing.assert_array_equal(stopped["history/best_distance"], history["best_distance"][:2])
     assert_same_files(out / "one", out / "four_then_1")
     assert_same_files(out / "one", out / "four_then_2")
+
+
+def test_c_on_4_devices_is_bit_identical_to_1(job):
+    out, log, _ = job
+    assert (out / "c_1" / "config.yaml").read_text().count("impl: c") == 1
+    assert np.all(arrays(out / "c_1" / "history.npz")["best_distance"] > 0)
+    assert_same_files(out / "c_1", out / "c_4")
 
 
 def test_jax_on_4_devices_matches_1_to_rounding_and_comes_out_replicated(job):
