@@ -108,7 +108,7 @@ def _ignore(message: str) -> None:
 
 @functools.lru_cache(maxsize=16)
 def stepper(m: mujoco.MjModel, substeps: int) -> Stepper:
-    """The Stepper of a host model (cached: one thread pool and MjData pool per model)."""
+    """The Stepper of a host model (cached: its mujoco.batch of each batch size is kept)."""
     return Stepper(m, substeps)
 
 
