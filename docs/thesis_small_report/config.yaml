@@ -21,13 +21,14 @@ creature:
   ls_iterations: 10
   tolerance: 1.0e-08
   cone: pyramidal
-  impl: jax
-evolution: {population: 20, generations: 15, steps: 50, num_hidden: 15}
+  impl: c
+evolution: {population: 20, generations: 15, steps: 50, num_hidden: 15, evaluations: 1,
+  aggregate: mean}
 study:
   seeds: [0, 1, 2, 3]
   architectures: [NNType0, NNType1, NNType2, NNType3]
   algorithms: [spann, pde, sde, weighted_sum]
 algorithms: {}
-run: {out_dir: /tmp/ts, name: thesis_small, chunk: 5, max_batch: null, devices: null,
-  checkpoint_every: 5, stop_after: null, video: false, plots: true, progress: false,
+run: {out_dir: /tmp/tsm/runs, name: thesis_small, chunk: 5, max_batch: null, devices: null,
+  checkpoint_every: 5, stop_after: null, video: true, plots: true, progress: false,
   video_width: 640, video_height: 480, fps: 30}
