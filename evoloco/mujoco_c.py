@@ -57,7 +57,9 @@ def num_threads() -> int:
     """Threads that step worlds: the cores this process may use (EVOLOCO_C_THREADS overrides)."""
     given = os.environ.get("EVOLOCO_C_THREADS", "")
     if given:
-        return max(1, int(given))
+        if not given.isdigit() or int(given) < 1:
+            raise ValueError(f"EVOLOCO_C_THREADS must be a positive integer, got {given!r}")
+        return int(given)
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
 
 

@@ -93,3 +93,12 @@ def test_a_bad_state_or_command_fails_the_world(model, population, tmp_path, mon
     fit = rollout.evaluate(broken, 3, steps=10, impl="c")
     assert bool(fit.failed[1]) and float(fit.distance[1]) == 0.0
     assert not np.any(np.delete(np.asarray(fit.failed), 1))
+
+
+def test_thread_count_from_the_environment(monkeypatch):
+    monkeypatch.setenv("EVOLOCO_C_THREADS", "3")
+    assert mujoco_c.num_threads() == 3
+    for bad in ("0", "two", "-1"):
+        monkeypatch.setenv("EVOLOCO_C_THREADS", bad)
+        with pytest.raises(ValueError, match="EVOLOCO_C_THREADS must be a positive integer"):
+            mujoco_c.num_threads()
