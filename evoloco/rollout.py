@@ -173,15 +173,13 @@ def home_state(
     """The home state on the device: one world (impl "jax") or `batch` worlds (impl "warp")."""
     qpos = jnp.asarray(_home_qpos(m), jnp.float32)
 
+    mjx_ = _mjx()
+
     def home_world(_):
         kw = warp_sizes(batch) if impl == "warp" else {}
         with _mjx_promotion():
-            d = (
-                _mjx()
-                .make_data(m, device=jax.local_devices()[0], impl=impl, **kw)
-                .replace(qpos=qpos)
-            )
-            return _mjx().forward(model, d)
+            d = mjx_.make_data(m, device=jax.local_devices()[0], impl=impl, **kw).replace(qpos=qpos)
+            return mjx_.forward(model, d)
 
     if impl == "warp":
         if batch is None:
