@@ -72,13 +72,11 @@ def compile_programs(programs: Sequence[Program]) -> dict[str, jax.stages.Compil
         if event in (CACHE_HIT, CACHE_MISS):
             events.setdefault(threading.get_ident(), []).append(event)
 
-    def build(program: Program, lowered: jax.stages.Lowered, start: float) -> jax.stages.Compiled:
+    def build(program: Program, lowered: jax.stages.Lowered, start: float):
         mine = events[threading.get_ident()] = []
         compiled = lowered.compile(program.options)
-        took = time.perf_counter() - start
         cached = program.calls_host and jax.config.jax_compilation_cache_dir
-        log(f"compiled {program.name} in {took:.1f} s{HOST_NOTE if cached else cache_note(mine)}")
-        return compiled
+        return compiled, time.perf_counter() - start, HOST_NOTE if cached else cache_note(mine)
 
     jax.monitoring.register_event_listener(listen)
     try:
@@ -87,8 +85,13 @@ def compile_programs(programs: Sequence[Program]) -> dict[str, jax.stages.Compil
             for program in programs:
                 log(f"compiling {program.name} ({program.shapes})")
                 start = time.perf_counter()
-                pending[program.name] = pool.submit(build, program, program.lower(), start)
-            return {name: done.result() for name, done in pending.items()}
+                pending[pool.submit(build, program, program.lower(), start)] = program.name
+            compiled = {}
+            for done in concurrent.futures.as_completed(pending):  # the lines from this thread
+                name = pending[done]
+                compiled[name], took, note = done.result()
+                log(f"compiled {name} in {took:.1f} s{note}")
+            return {program.name: compiled[program.name] for program in programs}
     finally:
         jax.monitoring.unregister_event_listener(listen)
 

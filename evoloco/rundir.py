@@ -80,7 +80,9 @@ class RunDirError(RuntimeError):
 
 
 def log(message: str) -> None:
-    print(f"evoloco: {message}", file=sys.stderr, flush=True)
+    """'evoloco: MESSAGE' on stderr, in one write: lines from several threads do not mix."""
+    sys.stderr.write(f"evoloco: {message}\n")
+    sys.stderr.flush()
 
 
 # ----------------------------------------------------------------------------- writing

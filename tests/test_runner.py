@@ -148,5 +148,6 @@ programs.compile_program("host", "8", lambda: host.lower(x), calls_host=True)
     kept = f"kept in the compile cache {tmp_path / 'jax'} for next time"
     assert lines[0].startswith("evoloco: compiled f in") and lines[0].endswith(kept), lines
     line = {ln.split()[2]: ln for ln in lines[1:3]}
+    assert set(line) == {"f", "g"}, lines  # whole lines, though two threads finished at once
     assert line["f"].endswith(", from the compile cache") and line["g"].endswith(kept), lines
     assert lines[3].endswith(programs.HOST_NOTE), lines
