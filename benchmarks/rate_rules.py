@@ -21,7 +21,6 @@ under the default rule): per algorithm, the experiments whose rates stayed above
 
 import argparse
 import contextlib
-import json
 import os
 import sys
 import time
@@ -35,7 +34,7 @@ from pymoo.optimize import minimize
 from pymoo.problems import get_problem
 
 from benchmarks.loop import study_config
-from benchmarks.throughput import header
+from benchmarks.throughput import emit, header
 from evoloco import algorithms, creature, rundir, stats, study, tables
 
 REF = np.array([1.1, 1.1])
@@ -287,11 +286,7 @@ def main(argv=None):
                 result[part] = measure(args, args.rules)
                 print(f"rate_rules: {part} done", file=sys.stderr, flush=True)
     result["load_after"] = list(os.getloadavg())
-    text = json.dumps(result, indent=1)
-    print(text)
-    if args.out:
-        with open(args.out, "w") as f:
-            f.write(text + "\n")
+    emit(result, args.out)
 
 
 if __name__ == "__main__":

@@ -78,6 +78,15 @@ def header(benchmark: str) -> dict:
     }
 
 
+def emit(result: dict, out: str | None) -> None:
+    """Print a result JSON, and write it to `out` too where given."""
+    text = json.dumps(result, indent=1)
+    print(text)
+    if out:
+        with open(out, "w") as f:
+            f.write(text + "\n")
+
+
 def timed(fn, *args, repeats=2):
     """(first call seconds incl. compile, best of `repeats` later calls)."""
     t0 = time.perf_counter()

@@ -12,7 +12,6 @@ the JSON keeps every run's value so the choice can be checked.
 
 import argparse
 import itertools
-import json
 import time
 
 import jax
@@ -20,7 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from benchmarks.loop import study_config
-from benchmarks.throughput import header
+from benchmarks.throughput import emit, header
 from evoloco import creature, study
 
 
@@ -89,11 +88,7 @@ def main(argv=None):
         "rows": rows,
         "best": {k: winner[k] for k in ("crossover_rate", "mutation_rate", "mean_best_f1")},
     }
-    text = json.dumps(result, indent=1)
-    print(text)
-    if args.out:
-        with open(args.out, "w") as f:
-            f.write(text + "\n")
+    emit(result, args.out)
 
 
 if __name__ == "__main__":

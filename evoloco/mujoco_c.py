@@ -75,11 +75,12 @@ class Stepper:
         self.batches: dict[int, mujoco.batch.Batch] = {}  # by number of worlds
 
     def __call__(self, state: np.ndarray, ctrl: np.ndarray):
-        """state (..., 2 S) uint32, ctrl (..., nu) float32 -> the World after the substeps
-        (without its ctrl) and bad (...,) bool, as NumPy arrays of the same leading shape."""
+        """state (..., 2 S) uint32, ctrl (..., nu) float32 (the same leading shape: `step`'s
+        callback broadcasts) -> the World after the substeps (without its ctrl) and bad (...,)
+        bool, as NumPy arrays of that leading shape."""
         lead = state.shape[:-1]
         rows = np.ascontiguousarray(state).reshape(-1, 2 * self.size).view(np.float64)
-        u = np.broadcast_to(ctrl, lead + ctrl.shape[-1:]).reshape(-1, self.m.nu)
+        u = ctrl.reshape(-1, self.m.nu)
         with _LOCK:  # one batch call at a time (devices of a sharded study call at once)
             sims = self.batches.get(len(rows))
             if sims is None:

@@ -75,8 +75,8 @@ def compile_programs(programs: Sequence[Program]) -> dict[str, jax.stages.Compil
     def build(program: Program, lowered: jax.stages.Lowered, start: float):
         mine = events[threading.get_ident()] = []
         compiled = lowered.compile(program.options)
-        cached = program.calls_host and jax.config.jax_compilation_cache_dir
-        return compiled, time.perf_counter() - start, HOST_NOTE if cached else cache_note(mine)
+        refused = program.calls_host and jax.config.jax_compilation_cache_dir  # by the cache
+        return compiled, time.perf_counter() - start, HOST_NOTE if refused else cache_note(mine)
 
     jax.monitoring.register_event_listener(listen)
     try:

@@ -256,24 +256,25 @@ def _episode(
             return _mjx().step(model, d), None
 
     def advance(d):
+        """The substeps -> (the world after them, bad: the engine flagged a bad state)."""
+        if stepper is not None:  # plain MuJoCo: it warns of (and resets) a bad state
+            return mujoco_c.step(stepper, d)
         if d.impl == _mjx().Impl.WARP:  # the substeps in one foreign call: `warp_steps`
             with _mjx_promotion():
-                return warp_steps(substeps)(model, d)
-        return jax.lax.scan(physics_step, d, None, length=substeps)[0]
+                return warp_steps(substeps)(model, d), False
+        return jax.lax.scan(physics_step, d, None, length=substeps)[0], False
 
     def control_step(carry, _):
         d, context, failed = carry
         x = sense(d, qpos_index)
         y, context = controllers.forward(g, arch, x, context)
         target = controllers.motor_targets(y, max_speed)
-        if stepper is not None:  # plain MuJoCo: it warns of (and resets) a bad state
-            d_next, bad = mujoco_c.step(stepper, d.replace(ctrl=target))
-            failed = failed | bad | ~_finite(d_next) | ~jnp.isfinite(target).all()
+        d_next, bad = advance(d.replace(ctrl=target))
+        # a non-finite command fails the world too: Warp's clamps turn NaN into a bound
+        failed = failed | bad | ~_finite(d_next) | ~jnp.isfinite(target).all()
+        if stepper is not None:  # the whole world stays, its C state included
             d_next = jax.tree.map(lambda old, new: jnp.where(failed, old, new), d, d_next)
         else:
-            d_next = advance(d.replace(ctrl=target))
-            # a non-finite command fails the world too: Warp's clamps turn NaN into a bound
-            failed = failed | ~_finite(d_next) | ~jnp.isfinite(target).all()
             d_next = d_next.replace(
                 qpos=jnp.where(failed, d.qpos, d_next.qpos),
                 qvel=jnp.where(failed, d.qvel, d_next.qvel),
