@@ -153,6 +153,19 @@ def _episode_of(spec: creature.QuadrupedSpec, steps: int, record: bool):
     )
 
 
+def planar_distance(xy: jax.Array, start: jax.Array) -> jax.Array:
+    """(N, 2), start (2,) or (N, 2) -> (N,) float32: |xy - start|, the same bits at every batch
+    size N.
+
+    Written out, not jnp.linalg.norm: XLA on the CPU (jax 0.10) compiles norm's reduction
+    differently from some width on (between 1,200 and 4,800 worlds), and the last bit of 16% of
+    distances then changed with the batch size (benchmarks/NOTES.md, 2026-12-21). Below that
+    width the two give the same bits.
+    """
+    dx, dy = xy[:, 0] - start[..., 0], xy[:, 1] - start[..., 1]
+    return jnp.sqrt(dx * dx + dy * dy)
+
+
 def episode_batch(
     phys: Physics,
     population: Genome,
@@ -167,8 +180,7 @@ def episode_batch(
     (d_end, _, failed), _ = jax.vmap(run, in_axes=(None, home_axis, 0, 0))(
         phys.model, phys.home, population, jnp.broadcast_to(arch, (n,))
     )
-    start_xy = phys.home.qpos[..., :2]
-    distance = jnp.linalg.norm(d_end.qpos[:, :2] - start_xy, axis=-1)
+    distance = planar_distance(d_end.qpos[:, :2], phys.home.qpos[..., :2])
     return Fitness(
         distance=jnp.where(failed, 0.0, distance),
         hidden=num_active_hidden(population),

@@ -46,21 +46,48 @@ def run_adapter(name, options, start, key):
 
 @jax.numpy_dtype_promotion("standard")  # evosax promotes implicitly
 def run_by_hand(strategy, params, start, key, distribution_based):
-    """evosax's own ask/tell loop; returns its final state and every fitness value evaluated."""
+    """evosax's own ask/tell loop; returns its final state, every point evaluated (M, D) and its
+    fitness (M,)."""
     population, objectives = start
     x0, f0 = algorithms.vector_of(population), objectives[:, 0]
     if distribution_based:
         state = strategy.init(jax.random.key(INIT_KEY), x0[jnp.argmin(f0)], params)
     else:
         state = strategy.init(jax.random.key(INIT_KEY), x0, f0, params)
-    seen = [np.asarray(f0)]
+    points, seen = [np.asarray(x0)], [np.asarray(f0)]
     for k in jax.random.split(key, G):
         k_ask, k_tell = jax.random.split(k)
         x, state = strategy.ask(k_ask, state, params)
         f = sphere(x)
         state, _ = strategy.tell(k_tell, x, f, state, params)
+        points.append(np.asarray(x))
         seen.append(np.asarray(f))
-    return state, np.concatenate(seen)
+    return state, np.concatenate(points), np.concatenate(seen)
+
+
+def sphere_rounding(x):
+    """(..., D) -> (...,): a bound on float32 rounding in sphere(x), D terms summed (D + 2 ulps of
+    the sum of squares, the subtraction's and squaring's included)."""
+    return (D + 2) * np.finfo(np.float32).eps * np.sum((x - 0.5) ** 2, axis=-1)
+
+
+def assert_archive_is_the_best_seen(archive_x, archive_f, seen_x, seen_f):
+    """The archive (N, D), (N,) holds the N best points of a loop that evaluated seen_x (M, D),
+    seen_f (M,), computed by another program. Two programs compiled differently may round
+    differently, so the points are compared with the means' tolerance and the objectives within
+    what the points' own disagreement allows: sphere(a) - sphere(b) = sum (a - b)(a + b - 1)
+    exactly, plus each side's float32 rounding."""
+    a_order, s_order = np.argsort(archive_f), np.argsort(seen_f)[:N]
+    a_x = np.asarray(archive_x, np.float64)[a_order]
+    s_x = np.asarray(seen_x, np.float64)[s_order]
+    np.testing.assert_allclose(a_x, s_x, rtol=1e-5, atol=1e-6)
+    allowed = (
+        np.sum(np.abs(a_x - s_x) * np.abs(a_x + s_x - 1.0), axis=-1)
+        + sphere_rounding(a_x)
+        + sphere_rounding(s_x)
+    )
+    difference = np.abs(np.asarray(archive_f, np.float64)[a_order] - seen_f[s_order])
+    assert (difference <= allowed).all(), (difference, allowed)
 
 
 def zeros():
@@ -112,15 +139,16 @@ def test_adapter_equals_evosax_driven_by_hand(name, start):
     state, info = run_adapter(name, options, start, key)
     with jax.numpy_dtype_promotion("standard"):
         strategy, params = build()
-    reference, seen = run_by_hand(strategy, params, start, key, distribution_based)
+    reference, seen_x, seen = run_by_hand(strategy, params, start, key, distribution_based)
     field = "mean" if distribution_based else "population"
     np.testing.assert_allclose(
         getattr(state.strategy, field), getattr(reference, field), rtol=1e-5, atol=1e-6
     )
     # the archive holds the N best of everything evaluated (brute force over the hand loop's values)
-    np.testing.assert_allclose(np.sort(state.objectives[:, 0]), np.sort(seen)[:N], rtol=1e-6)
-    x = algorithms.vector_of(state.population)
-    np.testing.assert_allclose(sphere(x), state.objectives[:, 0], rtol=1e-6)
+    x = np.asarray(algorithms.vector_of(state.population))
+    assert_archive_is_the_best_seen(x, np.asarray(state.objectives[:, 0]), seen_x, seen)
+    # the archive's objectives are its points' (evaluated by another program: within rounding)
+    assert (np.abs(sphere(x) - state.objectives[:, 0]) <= 2 * sphere_rounding(x)).all()
     assert info.accepted.shape == (G, N) and np.isnan(info.mean_delta).all()
 
 
