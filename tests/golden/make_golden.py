@@ -1,7 +1,7 @@
 """Makes the golden resume fixture (issue 35): a tiny version of the thesis study
 (configs/thesis.yaml, C physics), stopped midway by the code of the commit that made it, and the
-same study run unbroken. `tests/test_golden.py` resumes the stopped run with today's code and asks for the
-unbroken run's bits.
+same study run unbroken. `tests/test_golden.py` resumes the stopped run with today's code and
+asks for the unbroken run's bits.
 
 Run once, never again: a fixture made anew by changed code would only compare that code with
 itself. A change that must alter these bits alters the thesis run's too (benchmarks/thesis_cpu.sh):
