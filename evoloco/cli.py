@@ -206,7 +206,14 @@ examples:
   evoloco reproduce runs/thesis --population-sweep runs/population_sweep --out page.md
 """,
     )
-    p.add_argument("run", metavar="RUN", help="a finished run directory")
+    p.add_argument("run", metavar="RUN", help="a run directory (finished, or stopped: partial)")
+    p.add_argument(
+        "--beside",
+        action="append",
+        default=[],
+        metavar="RUN",
+        help="another run of the design, its verdicts set beside RUN's (e.g. the Warp run)",
+    )
     p.add_argument("--population-sweep", metavar="SWEEP", help="a sweep over evolution.population")
     p.add_argument("--also", action="append", default=[], metavar="RUN", help="an older run")
     p.add_argument(

@@ -18,8 +18,11 @@ from collections.abc import Callable
 from pathlib import Path
 
 from evoloco import config as config_mod
-from evoloco import devices, render, report, reproduce, rundir, runner
+from evoloco import devices, render, report, rundir, runner
 from evoloco.config import ConfigError
+from evoloco.findings import page as findings_page
+from evoloco.findings import runs as findings_runs
+from evoloco.findings import sweep as findings_sweep
 from evoloco.rundir import log
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130  # SIGTERM: 143
@@ -209,11 +212,50 @@ def _run_sweep_dir(parent: Path, overrides: list[str], stop: runner.StopRequest)
 
 
 def cmd_report(args: argparse.Namespace) -> int:
+    if rundir.is_sweep(Path(args.run_dir)):
+        for path in findings_sweep.write_report(Path(args.run_dir), plots=not args.no_plots):
+            print(path)
+        return EXIT_OK
     written = report.write_report(args.run_dir, plots=not args.no_plots)
     for path in written:
         print(path)
     print()
     print(report.summary_text(args.run_dir))
+    return EXIT_OK
+
+
+def reproduce_command(args: argparse.Namespace) -> str:
+    """The command that makes the page, as the page names it."""
+    words = ["evoloco reproduce", str(args.run)] + [f"--beside {p}" for p in args.beside]
+    if args.population_sweep:
+        words.append(f"--population-sweep {args.population_sweep}")
+    words += [f"--also {p}" for p in args.also] + (["--mix-versions"] if args.mix_versions else [])
+    words += [f"--replay-c {p}" for p in args.replay_c]
+    return " ".join(words + ([f"--out {args.out}"] if args.out else []))
+
+
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    """`evoloco reproduce`: the page on stdout, or into --out (between its markers)."""
+    main = [findings_runs.load_run(p) for p in [args.run, *args.beside]]
+    sweep = findings_runs.load_sweep(args.population_sweep) if args.population_sweep else []
+    older = [findings_runs.load_run(p) for p in args.also]
+    findings_runs.check_versions(main, False, "Runs set side by side must be of one version")
+    findings_runs.check_versions(
+        [main[0], *sweep], False, "A population sweep must be of the run's version"
+    )
+    hint = "Pass --mix-versions to report them together, each older run in its own section"
+    findings_runs.check_versions([main[0], *older], args.mix_versions, hint)
+    replay_c = [findings_runs.load_replay_c(p) for p in args.replay_c]
+    for replay in replay_c:
+        if replay.run not in [r.path for r in (*main, *older)]:
+            raise findings_runs.FindingsError(
+                f"{replay.path} replays {replay.run}, which is not given"
+            )
+    text = findings_page.document(main, sweep, older, replay_c, reproduce_command(args))
+    if args.out is None:
+        print(text)
+    else:
+        findings_page.write(Path(args.out), text)
     return EXIT_OK
 
 
@@ -316,7 +358,7 @@ COMMANDS = {
     "evolve": cmd_evolve,
     "study": cmd_study,
     "report": cmd_report,
-    "reproduce": reproduce.cmd_reproduce,
+    "reproduce": cmd_reproduce,
     "render": cmd_render,
     "bench": cmd_bench,
     "config": cmd_config,

@@ -34,23 +34,22 @@ sizes are known in advance:
 
 from __future__ import annotations
 
-import functools
 import math
 from pathlib import Path
 from typing import Any
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 
-from evoloco import controllers, pareto, physics, programs, rollout, rundir, stats, study, tables
+from evoloco import pareto, physics, replay, rollout, rundir, stats, study, tables
 from evoloco.config import Config
 from evoloco.creature import FOOT_NAMES, JOINT_NAMES, limb_name
-from evoloco.genome import Genome
+from evoloco.findings import page as findings_page
+from evoloco.findings import runs as findings_runs
 from evoloco.rundir import RunResults, load_results, log
 
-REPLAYED = "replayed.json"
-COMPARISONS = "comparisons.md"  # every comparison of evoloco.tables, the known results checked
+REPLAYED = replay.FILE
+COMPARISONS = "comparisons.md"  # every comparison of evoloco.tables, the claims checked
 TABLES = "tables"  # tables/<name>.csv: the tables of comparisons.md
 
 DPI = 100
@@ -158,35 +157,6 @@ def replay_sentence(res: RunResults, replayed: np.ndarray) -> str:
     )
 
 
-def replay_bests(res: RunResults) -> np.ndarray:
-    """f1 of every experiment's best genome simulated alone with the run's physics, (A, T, S);
-    0 where the replay fails (as in evolution)."""
-    if res.best is None:
-        raise ReportError(f"{res.run_dir} has no {rundir.BEST_GENOMES}")
-    shape = res.final_best().shape
-    out = np.zeros(shape, np.float64)
-    for a, t, s in np.ndindex(shape):
-        traj = _simulate(res, (a, t, s))
-        xy = np.asarray(traj.torso_xy)
-        out[a, t, s] = 0.0 if bool(traj.failed) else float(np.hypot(*(xy[-1] - xy[0])))
-    return out
-
-
-def replay_records(res: RunResults, replayed: np.ndarray) -> list[dict[str, Any]]:
-    """[{algorithm, architecture, seed, recorded, replayed}] for every experiment."""
-    recorded = res.final_best()
-    return [
-        {
-            "algorithm": res.algorithms[a],
-            "architecture": res.architectures[t],
-            "seed": res.seeds[s],
-            "recorded": float(recorded[a, t, s]),
-            "replayed": float(replayed[a, t, s]),
-        }
-        for a, t, s in np.ndindex(recorded.shape)
-    ]
-
-
 def summary_text(run_dir: str | Path) -> str:
     """Summary table for the terminal (reads summary.md written by write_report)."""
     path = Path(run_dir) / rundir.SUMMARY
@@ -232,7 +202,8 @@ def comparisons(res: RunResults) -> tuple[str, list[tables.Table]]:
         "others are evoloco's, after the related papers (Teo & Abbass).\n\n"
     )
     body = "\n".join(t.markdown() for t in found)
-    return head + body + "\n" + tables.known_results(metrics), found
+    run = findings_runs.from_results(res, rundir.load_versions(res.run_dir))
+    return head + body + "\n" + findings_page.comparisons_section(run), found
 
 
 # ----------------------------------------------------------------------------- plots
@@ -465,57 +436,6 @@ def select_experiment(
     return tuple(int(i) for i in idx)
 
 
-def _simulate(res: RunResults, index: tuple[int, int, int]) -> rollout.Trajectory:
-    """The best genome of experiment `index` simulated alone, with the run's physics (what
-    rollout.simulate gives, through one compiled replay program per report)."""
-    a, t, s = index
-    g = Genome(*(jnp.asarray(res.best[k][a, t, s]) for k in Genome._fields))
-    rollout.check_genomes(g, batched=False)
-    arch = jnp.asarray(int(controllers.NNType[f"TYPE{res.architectures[t][-1]}"]), jnp.int32)
-    spec = rollout.concrete(res.config.creature)
-    phys = rollout.physics(spec, 1)
-    shapes = tuple((x.shape, x.dtype.name) for x in g)
-    replays = res.final_best().size  # every experiment's best, replayed by one program
-    return _replay_program(spec, res.config.evolution.steps, shapes, replays)(phys, g, arch)
-
-
-@functools.lru_cache(maxsize=4)
-def _replay_program(
-    spec: Any, steps: int, genome_shapes: tuple, replays: int
-) -> jax.stages.Compiled:
-    """rollout.trajectory compiled for one genome of `genome_shapes` ((shape, dtype) per field),
-    to be called `replays` times (its compile options: programs.cpu_options)."""
-    phys = rollout.physics(spec, 1)
-    g = Genome(*(jax.ShapeDtypeStruct(shape, dtype) for shape, dtype in genome_shapes))
-    arch = jax.ShapeDtypeStruct((), jnp.int32)
-    return programs.compile_program(
-        "the replay",
-        f"1 creature x {steps} steps, recorded",
-        lambda: rollout.trajectory.lower(phys, g, arch, steps, spec),
-        programs.cpu_options(replays * steps, spec.impl),
-        calls_host=physics.backend(spec.impl).calls_host,
-    )
-
-
-def replay_gait(res: RunResults, index: tuple[int, int, int] | None = None) -> dict[str, Any]:
-    """Re-simulate the best genome of one experiment: qpos, sensors, ctrl, torso_xy, dt, labels."""
-    if res.best is None:
-        raise ReportError(f"{res.run_dir} has no {rundir.BEST_GENOMES}")
-    a, t, s = best_experiment(res) if index is None else index
-    arch_name = res.architectures[t]
-    spec = res.config.creature
-    traj = _simulate(res, (a, t, s))
-    out = {k: np.asarray(v) for k, v in traj._asdict().items()}
-    out.update(
-        dt=np.float64(spec.timestep * spec.substeps),
-        algorithm=np.array(res.algorithms[a]),
-        architecture=np.array(arch_name),
-        seed=np.int64(res.seeds[s]),
-        recorded_distance=np.float64(res.final_best()[a, t, s]),
-    )
-    return out
-
-
 def joint_label(code: str) -> str:
     """Legend text of a joint: 'UBL upper back left (hip)', 'LBL lower back left (knee)'."""
     return f"{code} {limb_name(code)} ({'hip' if code[0] == 'U' else 'knee'})"
@@ -581,7 +501,8 @@ def write_gait(
     res: RunResults, index: tuple[int, int, int] | None = None, name: str = rundir.GAIT
 ) -> Path:
     """Replay one experiment's best genome (default: the best experiment) into run_dir/name."""
-    return rundir.save_gait(res.run_dir, replay_gait(res, index), name)
+    index = best_experiment(res) if index is None else index
+    return rundir.save_gait(res.run_dir, replay.gait(res, index), name)
 
 
 def write_report(
@@ -595,8 +516,8 @@ def write_report(
     written = []
     replayed = None
     if replay and res.best is not None:
-        replayed = replay_bests(res)
-        rundir.write_text(run_dir / REPLAYED, rundir.to_json(replay_records(res, replayed)))
+        replayed = replay.bests(res)
+        rundir.write_text(run_dir / REPLAYED, rundir.to_json(replay.records(res, replayed)))
         written.append(run_dir / REPLAYED)
         differ = ~np.isclose(replayed, res.final_best(), rtol=REPLAY_RTOL, atol=1e-9)
         if differ.any():
@@ -631,7 +552,6 @@ def write_report(
 __all__ = [
     "ReportError",
     "comparisons",
-    "replay_bests",
     "summary_markdown",
     "summary_text",
     "ttest_markdown",

@@ -23,7 +23,6 @@ import importlib.metadata
 import os
 import platform
 import signal
-import subprocess
 import sys
 import threading
 import time
@@ -36,7 +35,7 @@ from jax.experimental import multihost_utils
 from tqdm import tqdm
 
 from evoloco import config as config_mod
-from evoloco import devices, physics, programs, rollout, rundir
+from evoloco import devices, physics, programs, provenance, rollout, rundir
 from evoloco import study as study_mod
 from evoloco.config import Config
 from evoloco.genome import NUM_INPUTS, NUM_OUTPUTS
@@ -103,18 +102,7 @@ def versions() -> dict[str, Any]:
         "kind": getattr(devices[0], "device_kind", str(devices[0])),
         "count": len(devices),
     }
-    src = Path(__file__).resolve().parent.parent
-
-    def git(*args: str) -> str:
-        return subprocess.run(
-            ["git", "-C", str(src), *args], capture_output=True, text=True, timeout=10, check=True
-        ).stdout.strip()
-
-    try:
-        dirty = git("status", "--porcelain", "--untracked-files=no")
-        out["evoloco_commit"] = git("rev-parse", "HEAD") + ("-dirty" if dirty else "")
-    except (OSError, subprocess.SubprocessError):
-        out["evoloco_commit"] = None
+    out["evoloco_commit"] = provenance.commit()  # -dirty counts untracked sources too
     out["environment"] = config_mod.environment().model_dump()
     return out
 

@@ -23,8 +23,9 @@ Tables (`comparison_tables`): architectures against NNType0 per algorithm (the c
 test, section 3.5.1); SPANN against each comparison algorithm per architecture on best f1; the
 f2 side (mean +- sd); the cost side with SPANN against each comparison algorithm (every other
 algorithm of the study, evosax strategies and the NSGA-II and GDE3 baselines included); SPANN
-against each on the final hypervolume. `known_results` gives for the run at hand the chapter's own
-test and whether the related paper's cost finding holds.
+against each on the final hypervolume. Under each table: the count of significant tests against
+the count expected by chance, with Holm's correction, and a caveat where df < 3. The claims of
+the sources are judged by evoloco.findings, not here.
 
 Each table has a Markdown form ("mean ± sd", bracketed |t|, marks) and a CSV form of numbers: the
 labels, then n, mean, sd (of the row's own non-NaN values), t (signed, D = X1 - X2), df and the
@@ -39,9 +40,11 @@ from typing import NamedTuple
 import numpy as np
 
 from evoloco import stats
+from evoloco.findings import runs
+from evoloco.findings import statistics as st
+from evoloco.findings.statistics import paired
 
-BASELINE_ARCH = "NNType0"
-MAIN_ALGORITHM = "spann"
+BASELINE_ARCH, MAIN_ALGORITHM = runs.BASE_ARCH, runs.MAIN
 COST_FRACTION = 0.9
 
 
@@ -89,6 +92,7 @@ class RunMetrics(NamedTuple):
     eta_collapse: np.ndarray | None = None
     hypervolume: np.ndarray | None = None  # final hypervolume (None: unrecorded)
     hypervolume_reference: tuple[float, float] | None = None  # its (f1, f2) reference point
+    fixed_f2: tuple[str, ...] = ()  # algorithms whose f2 takes one value on every kept front
 
 
 def evaluations_to_fraction(
@@ -171,10 +175,17 @@ def run_metrics(
     best_hidden, size, distinct = front_metrics(
         history["front_distance"][-1], history["front_hidden"][-1]
     )
+    f2 = np.asarray(history["front_hidden"], np.float64)
+    fixed = tuple(
+        alg
+        for a, alg in enumerate(algorithms)
+        if len(np.unique(f2[:, a][~np.isnan(f2[:, a])])) == 1
+    )
     return RunMetrics(
         algorithms=tuple(algorithms),
         architectures=tuple(architectures),
         seeds=tuple(int(s) for s in seeds),
+        fixed_f2=fixed,
         best_f1=np.asarray(history["best_distance"][-1], np.float64),
         best_hidden=best_hidden,
         front_size=size,
@@ -201,64 +212,22 @@ def run_metrics(
 # ----------------------------------------------------------------------------- formatting
 
 
-def _summary(x: np.ndarray) -> tuple[int, float, float]:
-    """(n, mean, sample sd) of the non-NaN values; NaN where there are too few."""
-    x = np.asarray(x, np.float64)
-    x = x[~np.isnan(x)]
-    mean = float(np.mean(x)) if x.size else float("nan")
-    sd = float(np.std(x, ddof=1)) if x.size > 1 else float("nan")
-    return int(x.size), mean, sd
-
-
-def _mean_sd(x: np.ndarray, digits: int) -> str:
-    n, mean, sd = _summary(x)
-    if n == 0:
-        return "-"
-    return f"{mean:.{digits}f} ± {sd:.{digits}f}" if n > 1 else f"{mean:.{digits}f} ± -"
-
-
-class Test(NamedTuple):
-    """One paired test of X1 against X2 over the seeds."""
-
-    t: float
-    n: int
-    mark: str  # '*', '**' or ''
-
-    @property
-    def text(self) -> str:
-        return stats.format_t(self.t) if self.n >= 2 else "-"
-
-    @property
-    def df(self) -> float:
-        return float(self.n - 1) if self.n >= 2 else float("nan")
-
-    @property
-    def p(self) -> float:
-        return stats.p_value(self.t, self.n)
-
-
-def paired(x1: np.ndarray, x2: np.ndarray) -> Test:
-    """Equation 3.3 on the seeds both groups have a value for (NaN pairs are left out)."""
-    x1, x2 = np.asarray(x1, np.float64), np.asarray(x2, np.float64)
-    both = ~np.isnan(x1) & ~np.isnan(x2)
-    n = int(both.sum())
-    if n < 2:
-        return Test(float("nan"), n, "")
-    t = float(stats.paired_ttest(x1[both], x2[both]))
-    return Test(t, n, stats.significance(t, n))
-
-
-def _legend(sizes: set[int], x1: str, x2: str) -> tuple[str, ...]:
+def _legend(sizes: set[int], x1: str, x2: str, ps: Sequence[float] = ()) -> tuple[str, ...]:
+    """The critical values of each N, what D is, and, for the table's tests (two-tailed p `ps`),
+    the count expected by chance with Holm's correction and a caveat for df < 3."""
     lines = tuple(
         f"N = {n}, df = {n - 1}: * |t| > {stats.critical_value(n, 0.05):.3f} (alpha 0.05), "
         f"** |t| > {stats.critical_value(n, 0.01):.3f} (alpha 0.01), two-tailed."
         for n in sorted(sizes)
+        if n >= 2
     )
     note = (
         f"t of thesis equation 3.3 with D = {x1} - {x2}; a bracketed t: {x2} has the lower mean. "
         "The CSV gives t signed, with its df and two-tailed p."
     )
-    return lines + (note,)
+    extra = (st.chance_line(ps, "tests of this table"),) if len(ps) else ()
+    caveat = st.few_df_line(sorted(sizes))
+    return lines + (note,) + extra + ((caveat,) if caveat else ())
 
 
 # ----------------------------------------------------------------------------- tables
@@ -274,19 +243,21 @@ def _against_baseline(
     (group, member, n, mean, sd, t, df, p; t, df, p NaN for the baseline) and the sample sizes
     the tests used."""
     rows, data, sizes = [], [], set()
+    ps = []
     for g, group in enumerate(groups):
         for i, member in enumerate(members):
-            cell = _mean_sd(values[g, i], digits)
-            summary = _summary(values[g, i])
+            cell = st.mean_sd(values[g, i], digits)
+            summary = st.summary(values[g, i])
             if i == base:
                 rows.append((group, member, cell, "—", ""))
                 data.append((group, member, *summary, *(float("nan"),) * 3))
                 continue
             test = paired(values[g, base], values[g, i])
             sizes.add(test.n)
+            ps.append(test.p)
             rows.append((group, member, cell, test.text, test.mark))
             data.append((group, member, *summary, test.t, test.df, test.p))
-    return rows, data, sizes
+    return rows, data, sizes, ps
 
 
 def architecture_table(m: RunMetrics, digits: int = 4) -> Table | None:
@@ -294,13 +265,13 @@ def architecture_table(m: RunMetrics, digits: int = 4) -> Table | None:
     if BASELINE_ARCH not in m.architectures:
         return None
     b = m.architectures.index(BASELINE_ARCH)
-    rows, data, sizes = _against_baseline(m.best_f1, m.algorithms, m.architectures, b, digits)
+    rows, data, sizes, ps = _against_baseline(m.best_f1, m.algorithms, m.architectures, b, digits)
     return Table(
         "f1_architectures",
         f"Best f1 (m): each architecture against {BASELINE_ARCH}, per algorithm",
         ("algorithm", "architecture", "best f1 (mean ± sd)", f"t vs {BASELINE_ARCH}", "sig."),
         tuple(rows),
-        _legend(sizes, BASELINE_ARCH, "architecture"),
+        _legend(sizes, BASELINE_ARCH, "architecture", ps),
         ("algorithm", "architecture") + TEST_COLUMNS,
         tuple(data),
     )
@@ -313,13 +284,15 @@ def _against_main(m: RunMetrics, values: np.ndarray, what: str, name: str, digit
         return None
     s = m.algorithms.index(MAIN_ALGORITHM)
     by_architecture = np.swapaxes(values, 0, 1)  # (T, A, S)
-    rows, data, sizes = _against_baseline(by_architecture, m.architectures, m.algorithms, s, digits)
+    rows, data, sizes, ps = _against_baseline(
+        by_architecture, m.architectures, m.algorithms, s, digits
+    )
     return Table(
         name,
         f"{what}: SPANN against each comparison algorithm, per architecture",
         ("architecture", "algorithm", f"{what} (mean ± sd)", "t vs spann", "sig."),
         tuple(rows),
-        _legend(sizes, MAIN_ALGORITHM, "algorithm"),
+        _legend(sizes, MAIN_ALGORITHM, "algorithm", ps),
         ("architecture", "algorithm") + TEST_COLUMNS,
         tuple(data),
     )
@@ -364,6 +337,11 @@ def hypervolume_table(m: RunMetrics) -> Table | None:
         f"dominate, f1 maximised and f2 minimised, bounded by {bound}; plots/hypervolume.png "
         "and tables/hypervolume_generations.csv give it over the generations."
     )
+    if m.fixed_f2:
+        note += (
+            f" Caveat: {', '.join(m.fixed_f2)} cannot vary f2 in this run (one value on every "
+            "front), so its hypervolume differs from SPANN's by construction, not by search."
+        )
     return table._replace(notes=table.notes + (note,))
 
 
@@ -390,7 +368,7 @@ def hypervolume_generations(
         for t, arch in enumerate(architectures):
             for g, gen in enumerate(np.asarray(generation)):
                 x = hv[g, a, t]
-                n, mean, sd = _summary(x)
+                n, mean, sd = st.summary(x)
                 finite = x[~np.isnan(x)]
                 low, high = (finite.min(), finite.max()) if finite.size else (np.nan, np.nan)
                 data.append((alg, arch, int(gen), n, mean, sd, float(low), float(high), *ref))
@@ -429,8 +407,8 @@ def f2_table(m: RunMetrics) -> Table:
     for a, alg in enumerate(m.algorithms):
         for t, arch in enumerate(m.architectures):
             values = [getattr(m, field)[a, t] for _, field in F2_METRICS]
-            rows.append((alg, arch, *(_mean_sd(v, 2) for v in values)))
-            summaries = [_summary(v) for v in values]
+            rows.append((alg, arch, *(st.mean_sd(v, 2) for v in values)))
+            summaries = [st.summary(v) for v in values]
             data.append((alg, arch, *(x for _, *mean_sd in summaries for x in mean_sd)))
     return Table(
         "f2",
@@ -506,91 +484,3 @@ def comparison_tables(m: RunMetrics) -> list[Table]:
         hypervolume_table(m),
     ]
     return [t for t in tables if t is not None]
-
-
-# ----------------------------------------------------------------------------- known results
-
-
-def _t_phrase(test: Test) -> str:
-    mark = f"{test.mark}" if test.mark else ", not significant"
-    return f"t = {test.text}{mark}"
-
-
-def chapter_outcome(test: Test) -> str:
-    """The chapter's two-tailed verdict (section 3.5.1) on one paired test."""
-    if test.mark == "**":
-        return "different at alpha 0.01"
-    if test.mark == "*":
-        return "different at alpha 0.05, not at 0.01"
-    return "not significantly different"
-
-
-def architectures_differ(m: RunMetrics) -> list[str]:
-    """Per algorithm, the chapter's own test (section 3.5.1): does each architecture give
-    significantly different f1 from NNType0, two-tailed at alpha 0.05 and 0.01?"""
-    if BASELINE_ARCH not in m.architectures or len(m.architectures) < 2:
-        return []
-    b = m.architectures.index(BASELINE_ARCH)
-    sentences = []
-    for a, alg in enumerate(m.algorithms):
-        parts = []
-        for t, arch in enumerate(m.architectures):
-            if t == b:
-                continue
-            test = paired(m.best_f1[a, b], m.best_f1[a, t])
-            way = "" if not test.mark else ", farther" if test.t < 0 else ", shorter"
-            parts.append(f"{arch} {chapter_outcome(test)}{way} (t = {test.text}{test.mark})")
-        sentences.append(f"{alg}: against {BASELINE_ARCH} on f1, {'; '.join(parts)}.")
-    return sentences
-
-
-def spann_cheaper(m: RunMetrics, others: Sequence[str] | None = None) -> list[str]:
-    """Per architecture and comparison algorithm (default: every other algorithm of the study,
-    evosax strategies too): did SPANN reach 90% of its final best f1 at lower cost?"""
-    if MAIN_ALGORITHM not in m.algorithms:
-        return []
-    s = m.algorithms.index(MAIN_ALGORITHM)
-    if others is None:
-        others = [a for a in m.algorithms if a != MAIN_ALGORITHM]
-    sentences = []
-    for other in others:
-        if other not in m.algorithms:
-            continue
-        o = m.algorithms.index(other)
-        for t, arch in enumerate(m.architectures):
-            test = paired(m.evaluations[s, t], m.evaluations[o, t])
-            mine, theirs = np.nanmean(m.evaluations[s, t]), np.nanmean(m.evaluations[o, t])
-            if test.mark and test.t < 0:
-                verdict = "holds"
-            elif test.mark:
-                verdict = "does not hold: SPANN needed significantly more evaluations"
-            elif np.isnan(test.t):
-                verdict = "cannot be tested (fewer than 2 paired runs with a positive best f1)"
-            else:
-                verdict = "not shown: the difference is not significant"
-            sentences.append(
-                f"{arch}: SPANN cheaper than {other} {verdict} (mean evaluations "
-                f"{mine:.0f} vs {theirs:.0f}, {_t_phrase(test)}, N = {test.n})."
-            )
-    return sentences
-
-
-def known_results(m: RunMetrics) -> str:
-    """Markdown: whether the related papers' findings hold in this run, every word computed."""
-    lines = [
-        "### Known results, checked on this run",
-        "",
-        "Chapter 3 (section 3.5.1) tests whether architectures with more connections give "
-        "significantly different locomotion from NNType0 (paired, two-tailed, alpha 0.05 and "
-        "0.01); it states no outcome. Teo & Abbass (Evolutionary Computation 12(3), 2004, "
-        "abstract) report that SPANN 'incurs significantly less computational cost' than a "
-        "self-adaptive weighted sum, a self-adaptive single-objective EA (SDE) and a hand-tuned "
-        "Pareto EMO (PDE); the cost here is evoloco's own, evaluations until 90% of a run's own "
-        "final best f1 (`evoloco reproduce` tests the paper's). For this run (paired t-tests of "
-        "equation 3.3, two-tailed; SPANN against every comparison algorithm it has):",
-        "",
-    ]
-    differ, cheaper = architectures_differ(m), spann_cheaper(m)
-    lines += [f"- {s}" for s in differ] or ["- NNType0: not tested (no NNType0 or no other)."]
-    lines += [f"- {s}" for s in cheaper] or ["- Cost: not tested (no SPANN or no comparison)."]
-    return "\n".join(lines) + "\n"
