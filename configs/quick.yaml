@@ -7,7 +7,7 @@ creature: {}
 evolution:
   population: 30
   generations: 15
-  steps: 100            # 2 s of simulated time per evaluation (the thesis: 500, 10 s)
+  steps: 100            # 2 s of simulated time per evaluation (the thesis: 500 steps, of a length it does not give)
   num_hidden: 15
 study:
   seeds: [0, 1]

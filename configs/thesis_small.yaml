@@ -9,7 +9,7 @@ creature: {}
 evolution:
   population: 20        # the thesis: 30 (about twice H + 1 = 16)
   generations: 15       # the thesis: 1000
-  steps: 50             # 1 s of simulated time per evaluation (the thesis: 500, 10 s)
+  steps: 50             # 1 s of simulated time per evaluation (the thesis: 500 steps, of a length it does not give)
   num_hidden: 15
 study:
   seeds: [0, 1, 2, 3]   # the thesis: 10

@@ -234,8 +234,8 @@ def reproduce_command(args: argparse.Namespace) -> str:
     return " ".join(words + ([f"--out {args.out}"] if args.out else []))
 
 
-def cmd_reproduce(args: argparse.Namespace) -> int:
-    """`evoloco reproduce`: the page on stdout, or into --out (between its markers)."""
+def reproduce_text(args: argparse.Namespace) -> str:
+    """The generated block of `evoloco reproduce`'s page for its parsed command line."""
     main = [findings_runs.load_run(p) for p in [args.run, *args.beside]]
     sweep = findings_runs.load_sweep(args.population_sweep) if args.population_sweep else []
     older = [findings_runs.load_run(p) for p in args.also]
@@ -251,7 +251,12 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
             raise findings_runs.FindingsError(
                 f"{replay.path} replays {replay.run}, which is not given"
             )
-    text = findings_page.document(main, sweep, older, replay_c, reproduce_command(args))
+    return findings_page.document(main, sweep, older, replay_c, reproduce_command(args))
+
+
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    """`evoloco reproduce`: the page on stdout, or into --out (between its markers)."""
+    text = reproduce_text(args)
     if args.out is None:
         print(text)
     else:

@@ -41,14 +41,15 @@ from typing import Any
 import jax.numpy as jnp
 import numpy as np
 
-from evoloco import pareto, physics, replay, rollout, rundir, stats, study, tables
+from evoloco import pareto, physics, rollout, rundir, stats, study, tables
+from evoloco import replay as replay_mod
 from evoloco.config import Config
 from evoloco.creature import FOOT_NAMES, JOINT_NAMES, limb_name
 from evoloco.findings import page as findings_page
 from evoloco.findings import runs as findings_runs
 from evoloco.rundir import RunResults, load_results, log
 
-REPLAYED = replay.FILE
+REPLAYED = replay_mod.FILE
 COMPARISONS = "comparisons.md"  # every comparison of evoloco.tables, the claims checked
 TABLES = "tables"  # tables/<name>.csv: the tables of comparisons.md
 
@@ -502,7 +503,7 @@ def write_gait(
 ) -> Path:
     """Replay one experiment's best genome (default: the best experiment) into run_dir/name."""
     index = best_experiment(res) if index is None else index
-    return rundir.save_gait(res.run_dir, replay.gait(res, index), name)
+    return rundir.save_gait(res.run_dir, replay_mod.gait(res, index), name)
 
 
 def write_report(
@@ -516,8 +517,8 @@ def write_report(
     written = []
     replayed = None
     if replay and res.best is not None:
-        replayed = replay.bests(res)
-        rundir.write_text(run_dir / REPLAYED, rundir.to_json(replay.records(res, replayed)))
+        replayed = replay_mod.bests(res)
+        rundir.write_text(run_dir / REPLAYED, rundir.to_json(replay_mod.records(res, replayed)))
         written.append(run_dir / REPLAYED)
         differ = ~np.isclose(replayed, res.final_best(), rtol=REPLAY_RTOL, atol=1e-9)
         if differ.any():

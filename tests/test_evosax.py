@@ -272,7 +272,7 @@ def test_study_history_and_best_genomes_cover_both_algorithms(mixed):
 
 
 def test_cost_section_tests_spann_against_an_evosax_strategy(mixed):
-    """comparisons.md's cost side (table and known results) covers evosax.cma_es: evaluations
+    """comparisons.md's cost table covers evosax.cma_es: evaluations
     to 90% of the final best f1, counted by hand from the history (CMA-ES keeps no survivors,
     so every generation costs POP), tested with scipy's paired t-test."""
     _, s, _, _, _, h1, h2 = mixed
@@ -293,6 +293,3 @@ def test_cost_section_tests_spann_against_an_evosax_strategy(mixed):
         t = ARCHS.index(arch)
         ref = scipy.stats.ttest_rel(m.evaluations[0, t], m.evaluations[cma, t])
         np.testing.assert_allclose(data[(arch, "evosax.cma_es")][5], ref.statistic, rtol=1e-9)
-    text = tables.known_results(m)
-    assert "not tested" not in text
-    assert text.count("SPANN cheaper than evosax.cma_es") == len(ARCHS)

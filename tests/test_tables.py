@@ -9,6 +9,7 @@ import scipy.stats
 
 from evoloco import config as cfg
 from evoloco import report, runner, tables
+from evoloco.findings import statistics as st
 
 ALGS = ("spann", "pde", "sde", "weighted_sum")
 ARCHS = ("NNType0", "NNType1", "NNType2", "NNType3")
@@ -142,49 +143,30 @@ def test_csv_holds_numbers_that_scipy_reproduces():
 
 
 @pytest.mark.parametrize("gap", [-0.2, 0.0, 0.5])
-def test_architectures_differ_both_ways(gap):
-    """The chapter's two-tailed test at both levels, against scipy's p-value."""
-    # Every other architecture = NNType0 + gap + zero-mean differences over the seeds.
+def test_architecture_table_outcomes_and_chance_line(gap):
+    """The chapter's two-tailed outcome at both levels against scipy's p-value, and the legend's
+    count of significant tests beside the count expected by chance."""
     m = metrics()
     best = m.best_f1.copy()
     wobble = np.array([0.1, -0.1, 0.2, -0.2, 0.0])
     best[:, 1:] = best[:, :1] + gap + wobble
-    sentences = tables.architectures_differ(m._replace(best_f1=best))
-    assert len(sentences) == len(ALGS)
-    for a, line in enumerate(sentences):
-        assert line.startswith(f"{ALGS[a]}: against NNType0 on f1, ")
+    ps = []
+    for a in range(len(ALGS)):
         for t in range(1, 4):
             p = scipy.stats.ttest_rel(best[a, 0], best[a, t]).pvalue
-            way = ", farther" if gap > 0 else ", shorter"
-            if p < 0.01:
-                expected = f"{ARCHS[t]} different at alpha 0.01{way}"
-            elif p < 0.05:
-                expected = f"{ARCHS[t]} different at alpha 0.05, not at 0.01{way}"
-            else:
-                expected = f"{ARCHS[t]} not significantly different"
-            assert expected + " (t = " in line, (expected, line)
-        if gap:
-            assert ("t = (" in line) == (gap < 0)
-    outcomes = " ".join(sentences)
-    assert ("not significantly" in outcomes) == (gap == 0)  # -0.2 and 0.5 are significant
-
-
-@pytest.mark.parametrize("spann_cost", [600.0, 1000.0, 1400.0])
-def test_spann_cheaper_both_ways(spann_cost):
-    m = metrics()
-    cost = m.evaluations.copy()
-    cost[0] += spann_cost - 1000.0
-    sentences = tables.spann_cheaper(m._replace(evaluations=cost))
-    assert len(sentences) == 3 * len(ARCHS)  # pde, sde and weighted_sum, every architecture
-    for s in sentences:
-        if spann_cost < 1000:
-            assert " holds (" in s
-        elif spann_cost > 1000:
-            assert "does not hold" in s
-        else:
-            assert "not shown" in s or " holds (" in s or "does not hold" in s
-        t = float(s.split("t = ")[1].split(",")[0].split("*")[0].strip("()"))
-        assert t > 0
+            ps.append(p)
+            test = tables.paired(best[a, 0], best[a, t])
+            expected = (
+                "different at alpha 0.01" if p < 0.01
+                else "different at alpha 0.05, not at 0.01" if p < 0.05
+                else "not significantly different"
+            )  # fmt: skip
+            assert st.chapter_outcome(test) == expected
+    table = tables.architecture_table(m._replace(best_f1=best))
+    k, m_tests = sum(p < 0.05 for p in ps), len(ps)
+    line = f"{k} of {m_tests} tests of this table significant at alpha 0.05, where about"
+    assert any(note.startswith(line) for note in table.notes), table.notes
+    assert f"about {m_tests * 0.05:.1f} would be by chance" in " ".join(table.notes)
 
 
 # ---------------------------------------------------------------- a tiny thesis_small, end to end
@@ -227,7 +209,7 @@ def test_tiny_thesis_small_report_has_every_table(tiny_run):
         "best f1 (m): SPANN against each comparison algorithm",
         "f2: hidden units of the best controller",
         "evaluations to 90% of final best f1: SPANN against",
-        "Known results, checked on this run",
+        "The claims of the sources, checked on this run",
     ):
         assert title in text, title
     assert text.count(": against NNType0 on f1, ") == 4

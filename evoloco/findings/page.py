@@ -68,12 +68,12 @@ def chapter_table(run: Run) -> str:
             c.other,
             st.mean_sd(c.x1, 4),
             st.mean_sd(c.x2, 4),
-            f"{d.mean:+.4f} [{d.low:+.4f}, {d.high:+.4f}]",
+            f"{d.mean:+.4f} [{d.low:+.4f}, {d.high:+.4f}]" if d.n >= 2 else "n/a",
             test.text,
             "yes" if test.mark else "no",
             "yes" if test.mark == "**" else "no",
             "yes" if h else "no",
-            f"{c.detectable:.4f}",
+            f"{c.detectable:.4f}" if d.n >= 2 else "n/a",
         )
         lines.append("| " + " | ".join(cells) + " |")
     outcomes = []
@@ -102,7 +102,7 @@ def verdict_text(row: cl.Row, verdict: st.Verdict | None = None) -> str:
     """The verdict cell: the word (bold), its reason, and the scale mark where the evidence is
     smaller than the thesis design."""
     verdict = row.result.verdict if verdict is None else verdict
-    mark = f" ({row.scale}: {WAITS})" if row.scale and row.scale != "small sweep" else ""
+    mark = f" ({row.scale}: {WAITS})" if row.scale else ""
     if row.scale.startswith("small sweep"):
         mark = f" ({row.scale})"
     return f"**{verdict.word}**{mark}" + (f": {verdict.reason}" if verdict.reason else "")
