@@ -212,8 +212,10 @@ def test_tiny_thesis_small_report_has_every_table(tiny_run):
         "The claims of the sources, checked on this run",
     ):
         assert title in text, title
-    assert text.count(": against NNType0 on f1, ") == 4
-    assert text.count("SPANN cheaper than") == 12  # against pde, sde, weighted_sum
+    # the claims' rows, one line each, against pde, sde and weighted_sum
+    assert text.count("- evaluations per controller, SPANN vs ") == 3
+    assert text.count("- controllers per run, SPANN vs ") == 3
+    assert "- 1000 generations converge: **n/a**" in text  # 2 generations: no window
     f2 = list(csv.reader(io.StringIO((tiny_run / "tables" / "f2.csv").read_text())))
     assert len(f2) == 1 + 16
 
