@@ -32,7 +32,10 @@ from evoloco import programs
 from tests.cli_process import evoloco
 
 # imageio starts ffmpeg with fork+exec, which JAX (imported here) warns about needlessly
-pytestmark = pytest.mark.filterwarnings("ignore:os.fork:RuntimeWarning")
+pytestmark = [
+    pytest.mark.slow,  # the evoloco command as subprocesses
+    pytest.mark.filterwarnings("ignore:os.fork:RuntimeWarning"),
+]
 GENERATIONS = 8
 TINY = [
     "--set", "evolution.population=8",

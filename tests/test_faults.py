@@ -32,6 +32,8 @@ from evoloco import config as cfg
 from evoloco import report, rundir, study
 from tests import cli_process
 
+pytestmark = pytest.mark.slow  # faults of the evoloco command, as subprocesses
+
 GENERATIONS = 24  # each a chunk with a checkpoint: a SIGKILL at random lands in one or the other
 TINY = [
     "--set", "evolution.population=8",

@@ -17,6 +17,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+pytestmark = pytest.mark.slow  # several devices and hosts
+
 JOB = str(Path(__file__).with_name("sharding_job.py"))
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -16,6 +16,8 @@ from mujoco import mjx
 from evoloco import creature, genome, rollout, study
 from tests.reference import c_distances, c_episode
 
+pytestmark = pytest.mark.slow  # MJX-Warp on the CPU (slow to compile)
+
 pytest.importorskip("warp")
 
 STEPS, N = 100, 16
