@@ -250,8 +250,12 @@ def test_elitism_and_children(history):
         np.testing.assert_array_equal(info.accepted, ~kept)
         for rate in (after.population.delta, after.population.eta):
             assert np.all((rate >= 0.0) & (rate <= 1.0))
-        np.testing.assert_allclose(info.mean_delta, after.population.delta.mean(), rtol=1e-6)
-        np.testing.assert_allclose(info.mean_eta, after.population.eta.mean(), rtol=1e-6)
+        # a mean of n float32 rates, summed by two programs in their own orders: within n ulps
+        for mean, rate in (
+            (info.mean_delta, after.population.delta),
+            (info.mean_eta, after.population.eta),
+        ):
+            np.testing.assert_allclose(mean, rate.mean(), rtol=rate.size * np.finfo(np.float32).eps)
         assert np.all(np.isin(after.population.rho, [0.0, 1.0]))
 
 

@@ -542,6 +542,7 @@ def test_resume_refuses_a_new_place(stopped_run, capsys, argv):
 # ----------------------------------------------------------------------------- packaged configs
 
 
+@pytest.mark.slow  # builds a wheel
 def test_configs_ship_inside_the_package(tmp_path):
     """A non-editable install finds "quick" without a checkout (evoloco/configs/ in the wheel)."""
     src = tmp_path / "src"
