@@ -41,7 +41,7 @@ def ours(name, pop_size, generations, lanes):
 
     def one(key):
         pop = genome.init_population(key, pop_size)
-        state = alg.init(pop, cheap_objectives(pop)[0])
+        state = alg.init(pop, cheap_objectives(pop)[0], jax.random.key(0))
 
         def gen(state, k):
             return algorithms.generation(alg, state, k, cheap_objectives)[0], None

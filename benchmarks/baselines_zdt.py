@@ -82,7 +82,7 @@ def evoloco_runs(
 
     def one(seed):
         pop = algorithms.vector_population(jax.random.key(seed), population, DIM)
-        state = alg.init(pop, evaluate(pop)[0])
+        state = alg.init(pop, evaluate(pop)[0], jax.random.key(0))
         key = jax.random.fold_in(jax.random.key(seed), 1)
         return algorithms.run(alg, state, key, evaluate, generations)[0].objectives
 

@@ -171,7 +171,8 @@ def zdt1(args, rules):
         alg = algorithms.spann(ZDT_POP, options)
         pops = [algorithms.vector_population(jax.random.key(s), ZDT_POP, ZDT_DIM) for s in seeds]
         states = jax.tree.map(
-            lambda *x: jnp.stack(x), *[alg.init(p, zdt1_objectives(p)[0]) for p in pops]
+            lambda *x: jnp.stack(x),
+            *[alg.init(p, zdt1_objectives(p)[0], jax.random.key(0)) for p in pops],
         )
         run = jax.jit(
             jax.vmap(

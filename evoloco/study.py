@@ -123,7 +123,7 @@ def make_study(
         except TypeError as err:
             raise ValueError(f"algorithms.{name}: {err}") from None
         algs.append(entry.make(evo.population, options))
-        lowest.append(algorithms.lowest_rate(getattr(options, "repair", "clip")))
+        lowest.append(algs[-1].lowest_rate)
     archs = np.array([arch_code(a) for a in plan.architectures], np.int32)
     seeds = np.array(plan.seeds, np.uint32)
     num_a, num_t, num_s, n = len(names), len(archs), len(seeds), evo.population
@@ -165,6 +165,9 @@ def make_study(
         key = jax.random.fold_in(_seed_key(seed), 0)
         return genome.init_population(key, n, num_hidden=evo.num_hidden)
 
+    def init_key(seed):  # the algorithm's own init (the DE family's draws nothing)
+        return jax.random.fold_in(jax.random.fold_in(_seed_key(seed), 0), 1)
+
     lanes = num_t * num_s  # experiments per algorithm
 
     def groups(tree):
@@ -183,7 +186,8 @@ def make_study(
         pops = jax.vmap(first_population)(jnp.asarray(grid_seed))
         arch = jnp.asarray(grid_arch)
         objectives, _ = evaluate(pops, arch)
-        parts = zip(groups(pops), groups(objectives), strict=True)
+        keys = jax.vmap(init_key)(jnp.asarray(grid_seed))
+        parts = zip(groups(pops), groups(objectives), groups(keys), strict=True)
         states = tuple(jax.vmap(alg.init)(*part) for alg, part in zip(algs, parts, strict=True))
         return StudyState(states, arch, jnp.asarray(grid_seed), jnp.zeros((), jnp.int32))
 

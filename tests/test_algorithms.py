@@ -23,6 +23,7 @@ from evoloco import algorithms as al
 from evoloco import config, genome
 from evoloco.genome import Genome
 
+KEY = jax.random.key(0)  # the init key (the DE family draws nothing at init)
 REF = np.array([1.1, 1.1], np.float32)
 ZDT_POP, ZDT_STEPS = 100, 199  # 100 + 199 x 100 = 20,000 evaluations, NSGA-II's 100 x 200
 # Measured on CPU (keys below), under repair clip: SPANN 0.861 against NSGA-II 0.868 (pymoo
@@ -82,7 +83,7 @@ def make(name: str, pop_size: int = CHEAP_POP, **options) -> al.Algorithm:
 
 def cheap_state(name: str, kind: str, seed: int = 0, **options):
     pop = cheap_population(jax.random.key(seed))
-    return make(name, **options).init(pop, CHEAP[kind](pop)[0])
+    return make(name, **options).init(pop, CHEAP[kind](pop)[0], KEY)
 
 
 def zeros_population(n: int) -> Genome:
@@ -132,7 +133,7 @@ def zdt1_runs():
         states = []
         for seed in seeds:
             pop = al.vector_population(jax.random.key(seed), ZDT_POP, 30)
-            states.append(algorithm.init(pop, zdt1(pop)[0]))
+            states.append(algorithm.init(pop, zdt1(pop)[0], KEY))
         run = jax.jit(jax.vmap(lambda s, k, a=algorithm: al.run(a, s, k, zdt1, ZDT_STEPS)))
         final, info = run(stack(states), jax.random.split(jax.random.key(100), len(states)))
         finals.append(final)
@@ -351,10 +352,10 @@ def test_factory_validation():
     with pytest.raises(ValueError, match="crossover_rate"):
         make("pde", 10, crossover_rate=1.5)
     with pytest.raises(ValueError, match="made for"):
-        make("spann", 10).init(zeros_population(12), jnp.zeros((12, 2)))
+        make("spann", 10).init(zeros_population(12), jnp.zeros((12, 2)), KEY)
     with pytest.raises(ValueError, match="weights"):
         make("weighted_sum", 10, weights=(1.0, 2.0, 3.0)).init(
-            zeros_population(10), jnp.zeros((10, 2))
+            zeros_population(10), jnp.zeros((10, 2)), KEY
         )
     with pytest.raises(ValueError, match="SpannOptions"):
         al.spann(10, al.PdeOptions())
@@ -495,6 +496,7 @@ def test_fixed_rates():
     state = make("pde", crossover_rate=0.5, mutation_rate=0.3).init(
         zeros_population(30)._replace(delta=jnp.full(30, 0.9), eta=jnp.full(30, 0.9)),
         jnp.zeros((30, 2)),
+        KEY,
     )
     assert np.all(np.asarray(state.population.delta) == np.float32(0.5))
     assert np.all(np.asarray(state.population.eta) == np.float32(0.3))
@@ -565,7 +567,7 @@ def run_from_dead_rates(repair: str | None, generations: int = 3):
     pop = cheap_population(jax.random.key(3))
     pop = pop._replace(delta=jnp.zeros(CHEAP_POP), eta=jnp.zeros(CHEAP_POP))
     run = jax.jit(lambda s, k: al.run(algorithm, s, k, evaluate, generations)[0])
-    final = run(algorithm.init(pop, evaluate(pop)[0]), jax.random.key(4))
+    final = run(algorithm.init(pop, evaluate(pop)[0], KEY), jax.random.key(4))
     return np.asarray(final.population.delta), np.asarray(final.population.eta)
 
 
@@ -604,11 +606,11 @@ def test_spann_keeps_a_16_point_front_at_population_30():
     order = np.random.default_rng(0).permutation(30)
     objectives, on_front = objectives[order], (order < 16)
     algorithm = make("spann")
-    state = algorithm.init(zeros_population(30), jnp.asarray(objectives))
+    state = algorithm.init(zeros_population(30), jnp.asarray(objectives), KEY)
     proposal = algorithm.propose(state, jax.random.key(0))
     np.testing.assert_array_equal(np.asarray(proposal.survivors), on_front)
     # PDE thins the same front to its threshold, pop_size // 2 = 15
-    pde_state = make("pde").init(zeros_population(30), jnp.asarray(objectives))
+    pde_state = make("pde").init(zeros_population(30), jnp.asarray(objectives), KEY)
     kept = np.asarray(make("pde").propose(pde_state, jax.random.key(0)).survivors)
     assert kept.sum() == 15 and np.all(on_front[kept])
 
@@ -621,14 +623,14 @@ def test_spann_thins_a_front_that_fills_the_population():
     objectives = np.stack([f1, 1.0 - np.sqrt(f1)], 1).astype(np.float32)
     assert np.argmin(np_neighbour_distance(objectives.astype(np.float64))) == 10
     algorithm = make("spann")
-    state = algorithm.init(zeros_population(30), jnp.asarray(objectives))
+    state = algorithm.init(zeros_population(30), jnp.asarray(objectives), KEY)
     survivors = np.asarray(algorithm.propose(state, jax.random.key(0)).survivors)
     np.testing.assert_array_equal(survivors, np.arange(30) != 10)
     # and on the problem itself: the front fills the population, thinning keeps 29
     algorithm = make("spann", 30, bounds=(0.0, 1.0))
     pop = al.vector_population(jax.random.key(3), 30, 30)
     run = jax.jit(lambda s, k: al.run(algorithm, s, k, zdt1, 120))
-    final, info = run(algorithm.init(pop, zdt1(pop)[0]), jax.random.key(4))
+    final, info = run(algorithm.init(pop, zdt1(pop)[0], KEY), jax.random.key(4))
     counts = np.asarray(info.num_survivors)
     assert counts.max() == 29 and np.all(counts <= 29)
 
@@ -663,3 +665,112 @@ def test_pde_child_enters_only_if_it_dominates_its_main_parent():
         rejected_total += (~wins & ~survivors).sum()
         state = new
     assert accepted_total > 0 and rejected_total > 0
+
+
+# ---------------------------------------------------------------- runtime hyperparameters
+
+# (algorithm, option, two values): numeric options of every family in the registry
+RUNTIME_OPTIONS = [
+    ("spann", "min_survivors", 3, 6),
+    ("spann", "max_survivors", 8, 12),
+    ("pde", "crossover_rate", 0.1, 0.7),
+    ("pde", "mutation_rate", 0.01, 0.3),
+    ("weighted_sum", "weights", (0.5, 0.5), (0.9, 0.1)),
+    ("sde", "min_survivors", 3, 5),
+    ("nsga2", "crossover_eta", 20.0, 5.0),
+    ("nsga2", "mutation_eta", 20.0, 7.0),
+    ("nsga2", "mutation_rate", 0.05, 0.4),
+    ("gde3", "scale_factor", 0.5, 0.9),
+    ("gde3", "crossover_rate", 0.5, 0.2),
+]
+RUNTIME_GENERATIONS = 5
+
+
+def _evolve(algorithm, pop, objectives, key, params=None):
+    """init and RUNTIME_GENERATIONS generations on the conflicting cheap problem."""
+    state = algorithm.init(pop, objectives, KEY, params)
+    return al.run(algorithm, state, key, make_cheap("conflict"), RUNTIME_GENERATIONS, params)
+
+
+def assert_same_bits(got, want):
+    for a, b in zip(jax.tree.leaves(got), jax.tree.leaves(want), strict=True):
+        a, b = np.asarray(a), np.asarray(b)
+        assert a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes()
+
+
+@pytest.mark.parametrize(("name", "option", "first", "second"), RUNTIME_OPTIONS)
+def test_two_values_of_a_numeric_option_run_through_one_program(name, option, first, second):
+    """Both values through ONE compiled program (params traced) give the bits of each value
+    compiled alone (params closed over as constants, the study's way), and differ."""
+    algs = [make(name, **{option: v}) for v in (first, second)]
+    assert type(algs[0].params) is type(algs[1].params)
+    pop = cheap_population(jax.random.key(1))
+    objectives = CHEAP["conflict"](pop)[0]
+    key = jax.random.key(2)
+    chex.clear_trace_counter()
+    shared = jax.jit(chex.assert_max_traces(functools.partial(_evolve, algs[0]), n=1))
+    for alg in algs:
+        alone = jax.jit(functools.partial(_evolve, alg))(pop, objectives, key)
+        assert_same_bits(shared(pop, objectives, key, alg.params), alone)
+    runs = [shared(pop, objectives, key, alg.params) for alg in algs]
+    assert any(
+        not np.array_equal(a, b, equal_nan=True)
+        for a, b in zip(jax.tree.leaves(runs[0]), jax.tree.leaves(runs[1]), strict=True)
+    ), "the option changed nothing"
+
+
+def test_params_vmap_like_seeds():
+    """A batch of PDE crossover rates, vmapped in one program: each lane is its value alone."""
+    rates = (0.1, 0.4, 0.9)
+    algs = [make("pde", crossover_rate=r) for r in rates]
+    pop = cheap_population(jax.random.key(1))
+    objectives = CHEAP["conflict"](pop)[0]
+    key = jax.random.key(2)
+    batch = jax.tree.map(lambda *x: np.stack(x), *[a.params for a in algs])
+    lanes = jax.jit(jax.vmap(functools.partial(_evolve, algs[0]), in_axes=(None, None, None, 0)))(
+        pop, objectives, key, batch
+    )
+    for i, alg in enumerate(algs):
+        alone = jax.jit(functools.partial(_evolve, alg))(pop, objectives, key)
+        assert_same_bits(jax.tree.map(lambda x, i=i: x[i], lanes), alone)
+    np.testing.assert_array_equal(lanes[0].population.delta[:, 0], np.float32(rates))
+
+
+def test_the_algorithm_says_its_lowest_rate():
+    floor, clip = make("spann"), make("sde", repair="clip")
+    assert floor.lowest_rate == al.RATE_FLOOR and clip.lowest_rate == 0.0
+    assert make("pde").lowest_rate == 0.0 and make("nsga2").lowest_rate == 0.0
+    # the lowest rate a child gets: a population of rates at 0 gives children at the floor
+    pop = zeros_population(CHEAP_POP)
+    for alg in (floor, clip):
+        state = alg.init(pop, CHEAP["aligned"](pop)[0], KEY)
+        proposal = alg.propose(state, jax.random.key(3))
+        kids = np.asarray(proposal.population.delta)[~np.asarray(proposal.survivors)]
+        assert kids.size and (kids == np.float32(alg.lowest_rate)).all()
+
+
+# ---------------------------------------------------------------- the example of the package
+
+
+def test_the_package_example_runs_and_asks_and_tells_like_generation(capsys):
+    """The loop of evoloco/algorithms/__init__.py: it runs as printed; ask and tell are propose
+    and accept (the same bits as `generation`); the stored objectives are those a fresh
+    evaluation of the final population gives (the C physics, batch-independent on the CPU); the
+    best f1 never drops (SPANN keeps its non-dominated set)."""
+    code = al.__doc__.split("```python\n")[1].split("```")[0]
+    scope = {}
+    exec(compile(code, "evoloco/algorithms/__init__.py", "exec"), scope)
+    lines = capsys.readouterr().out.splitlines()
+    assert [int(line.split()[0]) for line in lines] == [0, 1, 2]
+    best = [float(line.split()[1]) for line in lines]
+    assert best == sorted(best)
+    spann, state, evaluate = scope["spann"], scope["state"], scope["evaluate"]
+    assert spann.ask == spann.propose and spann.tell == spann.accept
+    objectives, _ = jax.jit(scope["evaluate"])(state.population)
+    np.testing.assert_array_equal(objectives, state.objectives)
+    pop = genome.init_population(jax.random.key(0), scope["N"])
+    again = spann.init(pop, jax.jit(evaluate)(pop)[0], jax.random.key(1))
+    step = jax.jit(lambda s, k: al.generation(spann, s, k, evaluate))
+    for g in range(3):
+        again, _ = step(again, jax.random.fold_in(jax.random.key(2), g))
+    assert_same_bits(again, state)

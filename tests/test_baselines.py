@@ -251,7 +251,7 @@ def compiled(name: str, **options) -> Compiled:
 
 def first_state(name: str, seed: int = 0, **options):
     pop = genome.init_population(jax.random.key(seed), POP, **SIZES)
-    return compiled(name, **options).init(pop, cheap(pop)[0])
+    return compiled(name, **options).init(pop, cheap(pop)[0], jax.random.key(0))
 
 
 def one_generation(name: str, state, key):

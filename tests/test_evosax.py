@@ -1,5 +1,6 @@
-"""evosax strategies as evoloco algorithms (evoloco/evosax_adapter.py), checked against evosax
-driven by hand with the same keys: on a vector problem, and inside a study of the quadruped."""
+"""evosax strategies as evoloco algorithms (evoloco/algorithms/evosax_strategies.py), checked
+against evosax driven by hand with the same keys: on a vector problem, and inside a study of the
+quadruped."""
 
 import dataclasses
 
@@ -14,10 +15,11 @@ import optax  # noqa: E402
 from evosax.algorithms import CMA_ES, PGPE, DifferentialEvolution, Open_ES  # noqa: E402
 
 from evoloco import algorithms, genome, rollout, study, tables  # noqa: E402
+from evoloco.algorithms.evosax_strategies import STRATEGIES  # noqa: E402
 from evoloco.config import ConfigError, load_config  # noqa: E402
-from evoloco.evosax_adapter import INIT_KEY, STRATEGIES  # noqa: E402
 
 N, D, G = 8, 6, 4
+INIT_KEY = jax.random.key(12)  # the strategies' init key
 
 
 def sphere(x):
@@ -40,7 +42,7 @@ def run_adapter(name, options, start, key):
     population, objectives = start
     entry = algorithms.lookup(f"evosax.{name}")
     alg = entry.make(N, entry.options(**options))
-    state = alg.init(population, objectives)
+    state = alg.init(population, objectives, INIT_KEY)
     return jax.jit(lambda s, k: algorithms.run(alg, s, k, sphere_objectives, G))(state, key)
 
 
@@ -51,9 +53,9 @@ def run_by_hand(strategy, params, start, key, distribution_based):
     population, objectives = start
     x0, f0 = algorithms.vector_of(population), objectives[:, 0]
     if distribution_based:
-        state = strategy.init(jax.random.key(INIT_KEY), x0[jnp.argmin(f0)], params)
+        state = strategy.init(INIT_KEY, x0[jnp.argmin(f0)], params)
     else:
-        state = strategy.init(jax.random.key(INIT_KEY), x0, f0, params)
+        state = strategy.init(INIT_KEY, x0, f0, params)
     points, seen = [np.asarray(x0)], [np.asarray(f0)]
     for k in jax.random.split(key, G):
         k_ask, k_tell = jax.random.split(k)
@@ -168,7 +170,7 @@ def test_switches_on_or_evolved_from_extra_parameters():
     weights = pop.omega[0].size
     for switches in ("on", "evolved"):
         alg = entry.make(N, entry.options(switches=switches))
-        proposal = alg.propose(alg.init(pop, objectives), jax.random.key(1))
+        proposal = alg.propose(alg.init(pop, objectives, INIT_KEY), jax.random.key(1))
         x = np.asarray(proposal.candidates)
         np.testing.assert_array_equal(proposal.population.omega.reshape(N, -1), x[:, :weights])
         if switches == "on":
@@ -250,7 +252,7 @@ def test_study_lanes_equal_evosax_driven_by_hand(mixed):
             strategy = CMA_ES(POP, jnp.zeros(int(np.prod(shape))))
             params = strategy.default_params.replace(std_init=1.0)
             x0 = pop.omega.reshape(POP, -1)
-            state = strategy.init(jax.random.key(INIT_KEY), x0[jnp.argmin(f0)], params)
+            state = strategy.init(INIT_KEY, x0[jnp.argmin(f0)], params)
             k_ask, k_tell = jax.random.split(jax.random.fold_in(seed_key, 1))
             x, state = strategy.ask(k_ask, state, params)
             candidates = genome.Genome(

@@ -18,8 +18,14 @@ Each strategy's options record (`STRATEGIES[name].options`) has `switches`, `std
 strategy samples with a spread, `optimizer` and `learning_rate` (an optax optimiser) where it
 follows an estimated gradient (OpenAI-ES, PGPE, SNES, xNES, SimpleES), and evosax's scalar
 parameters of that strategy with evosax's defaults (e.g. DE's `crossover_rate`, CMA-ES's
-`c_mean`). The evosax strategy's `init` gets the fixed key `INIT_KEY` (the contract's `init` has
-no key); generation g's key k is split into (ask key, tell key).
+`c_mean`). The strategy's `init` gets the key given to `init`; generation g's key k is split into
+(ask key, tell key).
+
+Runtime (`algorithm.params`, a NamedTuple per strategy): every numeric option. evosax's own
+parameters go to the strategy as its `params`; `learning_rate` reaches the optax optimiser through
+`optax.inject_hyperparams` (set before every `tell`). Static: `switches`, `optimizer`, and
+`std_init` of the strategies that take it as a schedule (OpenAI-ES, ARS, SimpleGA: evosax calls
+the schedule itself), where it is compiled in.
 """
 
 import dataclasses
@@ -29,13 +35,12 @@ from typing import Any, Literal, NamedTuple
 import evosax.algorithms
 import jax
 import jax.numpy as jnp
+import numpy as np
 import optax
 from evosax.algorithms.distribution_based.base import DistributionBasedAlgorithm
 
-from evoloco.algorithms import Algorithm, AlgorithmEntry, Info
+from evoloco.algorithms.base import Algorithm, AlgorithmEntry, Info, check_size, no_rates
 from evoloco.genome import Genome
-
-INIT_KEY = 0  # jax.random.key(INIT_KEY) is the key of every evosax strategy's init
 
 # evoloco name -> evosax class: the strategies whose constructor needs nothing beyond
 # (population_size, solution) and that run here (tests/test_evosax.py runs every one)
@@ -158,73 +163,121 @@ def _archive(population, objectives, new_population, new_objectives):
     return jax.tree.map(lambda x: x[best], both), objs[best]
 
 
+STATIC_OPTIONS = ("switches", "optimizer")  # every other option is a runtime value
+
+
+def _params_type(options: type) -> type:
+    """The runtime params record of a strategy: one field per numeric option."""
+    fields = [f.name for f in dataclasses.fields(options) if f.name not in STATIC_OPTIONS]
+    return NamedTuple(options.__name__.replace("Options", "Params"), [(f, Any) for f in fields])
+
+
+def _runtime(value: bool | int | float) -> np.ndarray:
+    """An option's value as a runtime scalar of its own type (float32, int32 or bool)."""
+    if isinstance(value, bool):
+        return np.bool_(value)
+    return np.int32(value) if isinstance(value, int) else np.float32(value)
+
+
 class _Plan(NamedTuple):
     cls_name: str
     pop_size: int
-    options: Any
+    options: Any  # the options record (its static fields choose the strategy's structure)
 
 
 @functools.lru_cache(maxsize=64)
 def _strategy(plan: _Plan, num_params: int):
-    """The evosax strategy object and its params for one problem size (host side, cached, so the
-    same strategy object serves every trace)."""
+    """The evosax strategy object and its default params for one problem size (host side,
+    cached, so the same strategy object serves every trace)."""
     cls = getattr(evosax.algorithms, plan.cls_name)
     opts = dataclasses.asdict(plan.options)
     kwargs = {}
     init_args = cls.__init__.__code__.co_varnames
-    if "optimizer" in init_args:
-        kwargs["optimizer"] = _OPTIMIZERS[opts["optimizer"]](opts["learning_rate"])
+    if "optimizer" in init_args:  # the learning rate is a hyperparameter of its state
+        optimizer = optax.inject_hyperparams(_OPTIMIZERS[opts["optimizer"]])
+        kwargs["optimizer"] = optimizer(learning_rate=opts["learning_rate"])
     if "std_schedule" in init_args:
         kwargs["std_schedule"] = optax.constant_schedule(opts["std_init"])
     # concrete even when first asked for inside a trace (the cache outlives the trace)
     with _promotion(), jax.ensure_compile_time_eval():
         strategy = cls(plan.pop_size, jnp.zeros(num_params, jnp.float32), **kwargs)
         params = strategy.default_params
-    replace = {k: v for k, v in opts.items() if hasattr(params, k)}
-    return strategy, params.replace(**replace)
+    return strategy, params
 
 
-def _init(plan: _Plan, population: Genome, objectives: jax.Array) -> State:
-    if population.omega.shape[0] != plan.pop_size or objectives.shape[0] != plan.pop_size:
-        raise ValueError(
-            f"population of {population.omega.shape[0]} with {objectives.shape[0]} objective "
-            f"rows; the algorithm was made for {plan.pop_size}"
-        )
-    switches = plan.options.switches
-    strategy, params = _strategy(plan, _num_params(population, switches))
-    population = population._replace(
-        delta=jnp.full_like(population.delta, jnp.nan), eta=jnp.full_like(population.eta, jnp.nan)
+def _evosax_params(defaults: Any, params: Any) -> Any:
+    """evosax's params record with the runtime values of ours in place of its defaults."""
+    return defaults.replace(
+        **{k: getattr(params, k) for k in params._fields if hasattr(defaults, k)}
     )
+
+
+def _with_learning_rate(inner: Any, params: Any) -> Any:
+    """The strategy's state with the optimiser's learning rate set to params.learning_rate."""
+    if "learning_rate" not in params._fields:
+        return inner
+    opt = inner.opt_state
+    rate = jnp.asarray(params.learning_rate, jnp.float32)
+    return inner.replace(
+        opt_state=opt._replace(hyperparams={**opt.hyperparams, "learning_rate": rate})
+    )
+
+
+def _init(
+    plan: _Plan,
+    defaults_p: Any,
+    population: Genome,
+    objectives: jax.Array,
+    key: jax.Array,
+    params: Any = None,
+) -> State:
+    check_size(plan.pop_size, population, objectives)
+    p = defaults_p if params is None else params
+    switches = plan.options.switches
+    strategy, defaults = _strategy(plan, _num_params(population, switches))
+    population = no_rates(population)
     vectors = _to_vectors(population, switches)
     fitness = objectives[:, 0].astype(jnp.float32)
-    key = jax.random.key(INIT_KEY)
+    evo = _evosax_params(defaults, p)
     with _promotion():
         if isinstance(strategy, DistributionBasedAlgorithm):
             best = jnp.argmin(jnp.where(jnp.isnan(fitness), jnp.inf, fitness))
-            inner = strategy.init(key, vectors[best], params)
+            inner = strategy.init(key, vectors[best], evo)
         else:
-            inner = strategy.init(key, vectors, fitness, params)
+            inner = strategy.init(key, vectors, fitness, evo)
+    inner = _with_learning_rate(inner, p)
     return State(population, objectives.astype(jnp.float32), _strong(inner), jnp.int32(0))
 
 
-def _propose(plan: _Plan, state: State, key: jax.Array) -> Proposal:
+def _propose(
+    plan: _Plan, defaults_p: Any, state: State, key: jax.Array, params: Any = None
+) -> Proposal:
+    p = defaults_p if params is None else params
     switches = plan.options.switches
-    strategy, params = _strategy(plan, _num_params(state.population, switches))
+    strategy, defaults = _strategy(plan, _num_params(state.population, switches))
     ask_key, tell_key = jax.random.split(key)
     with _promotion():
-        candidates, inner = strategy.ask(ask_key, state.strategy, params)
+        candidates, inner = strategy.ask(ask_key, state.strategy, _evosax_params(defaults, p))
     population = _to_genomes(candidates, state.population, switches)
     return Proposal(population, candidates, inner, tell_key)
 
 
 def _accept(
-    plan: _Plan, state: State, proposal: Proposal, objectives: jax.Array, failed: jax.Array
+    plan: _Plan,
+    defaults_p: Any,
+    state: State,
+    proposal: Proposal,
+    objectives: jax.Array,
+    failed: jax.Array,
+    params: Any = None,
 ) -> tuple[State, Info]:
-    strategy, params = _strategy(plan, proposal.candidates.shape[-1])
+    p = defaults_p if params is None else params
+    strategy, defaults = _strategy(plan, proposal.candidates.shape[-1])
     fitness = objectives[:, 0].astype(jnp.float32)
+    inner = _with_learning_rate(proposal.strategy, p)
     with _promotion():
         inner, _ = strategy.tell(
-            proposal.tell_key, proposal.candidates, fitness, proposal.strategy, params
+            proposal.tell_key, proposal.candidates, fitness, inner, _evosax_params(defaults, p)
         )
     population, kept = _archive(state.population, state.objectives, proposal.population, objectives)
     n = plan.pop_size
@@ -242,11 +295,11 @@ def _accept(
 
 def _maker(name: str, cls_name: str):
     def make(pop_size: int, options: Any = None) -> Algorithm:
-        options_type = STRATEGIES[name].options
-        options = options_type() if options is None else options
-        if not isinstance(options, options_type):
+        entry = STRATEGIES[name]
+        options = entry.options() if options is None else options
+        if not isinstance(options, entry.options):
             raise ValueError(
-                f"options must be a {options_type.__name__}, got {type(options).__name__}"
+                f"options must be a {entry.options.__name__}, got {type(options).__name__}"
             )
         if getattr(options, "std_init", 1.0) <= 0 or getattr(options, "learning_rate", 1.0) <= 0:
             raise ValueError("std_init and learning_rate must be > 0")
@@ -256,10 +309,13 @@ def _maker(name: str, cls_name: str):
         except AssertionError as err:
             raise ValueError(f"evosax {cls_name}, population {pop_size}: {err}") from None
         plan = _Plan(cls_name, pop_size, options)
+        params_type = _PARAMS[name]
+        params = params_type(*(_runtime(getattr(options, f)) for f in params_type._fields))
         return Algorithm(
-            init=functools.partial(_init, plan),
-            propose=functools.partial(_propose, plan),
-            accept=functools.partial(_accept, plan),
+            init=functools.partial(_init, plan, params),
+            propose=functools.partial(_propose, plan, params),
+            accept=functools.partial(_accept, plan, params),
+            params=params,
         )
 
     return make
@@ -269,3 +325,5 @@ STRATEGIES: dict[str, AlgorithmEntry] = {
     name: AlgorithmEntry(_options_type(c), _maker(name, c)) for name, c in _CLASSES.items()
 }
 """The supported strategies by their evoloco names (without the "evosax." prefix)."""
+
+_PARAMS = {name: _params_type(entry.options) for name, entry in STRATEGIES.items()}
