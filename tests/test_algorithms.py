@@ -672,7 +672,7 @@ def test_pde_child_enters_only_if_it_dominates_its_main_parent():
 # (algorithm, option, two values): numeric options of every family in the registry
 RUNTIME_OPTIONS = [
     ("spann", "min_survivors", 3, 6),
-    ("spann", "max_survivors", 8, 12),
+    ("spann", "max_survivors", 3, 29),
     ("pde", "crossover_rate", 0.1, 0.7),
     ("pde", "mutation_rate", 0.01, 0.3),
     ("weighted_sum", "weights", (0.5, 0.5), (0.9, 0.1)),
@@ -708,7 +708,11 @@ def test_two_values_of_a_numeric_option_run_through_one_program(name, option, fi
     objectives = CHEAP["conflict"](pop)[0]
     key = jax.random.key(2)
     chex.clear_trace_counter()
-    shared = jax.jit(chex.assert_max_traces(functools.partial(_evolve, algs[0]), n=1))
+
+    def evolve(pop, objectives, key, params):
+        return _evolve(algs[0], pop, objectives, key, params)
+
+    shared = jax.jit(chex.assert_max_traces(evolve, n=1))
     for alg in algs:
         alone = jax.jit(functools.partial(_evolve, alg))(pop, objectives, key)
         assert_same_bits(shared(pop, objectives, key, alg.params), alone)
@@ -719,20 +723,42 @@ def test_two_values_of_a_numeric_option_run_through_one_program(name, option, fi
     ), "the option changed nothing"
 
 
+def fixed_order(pop: Genome):
+    """A cheap problem whose float sums have one order, vmapped or not (two conflicting
+    objectives; sum(rho) of 0 / 1 values is exact in any order)."""
+    w = pop.omega
+    f1 = (w[:, 0, 0] - 1.0) ** 2 + (w[:, 1, 1] - 1.0) ** 2 - 0.3 * jnp.sum(pop.rho, axis=1)
+    return jnp.stack([f1, genome.num_active_hidden(pop)], axis=1), w[:, 0, 0] > 2.0
+
+
 def test_params_vmap_like_seeds():
-    """A batch of PDE crossover rates, vmapped in one program: each lane is its value alone."""
+    """A batch of PDE crossover rates, vmapped in one program: each lane is its value alone, bit
+    for bit but for the means of Info (a float32 mean of N rates sums in another order under
+    vmap: within N ulps)."""
     rates = (0.1, 0.4, 0.9)
     algs = [make("pde", crossover_rate=r) for r in rates]
     pop = cheap_population(jax.random.key(1))
-    objectives = CHEAP["conflict"](pop)[0]
+    objectives = fixed_order(pop)[0]
     key = jax.random.key(2)
+
+    def evolve(params, alg=algs[0]):
+        state = alg.init(pop, objectives, KEY, params)
+        return al.run(alg, state, key, fixed_order, RUNTIME_GENERATIONS, params)
+
     batch = jax.tree.map(lambda *x: np.stack(x), *[a.params for a in algs])
-    lanes = jax.jit(jax.vmap(functools.partial(_evolve, algs[0]), in_axes=(None, None, None, 0)))(
-        pop, objectives, key, batch
-    )
+    lanes = jax.jit(jax.vmap(evolve))(batch)
     for i, alg in enumerate(algs):
-        alone = jax.jit(functools.partial(_evolve, alg))(pop, objectives, key)
-        assert_same_bits(jax.tree.map(lambda x, i=i: x[i], lanes), alone)
+        state, info = jax.jit(functools.partial(evolve, None, alg))()
+        lane_state, lane_info = jax.tree.map(lambda x, i=i: x[i], lanes)
+        assert_same_bits(lane_state, state)
+        means = ("mean_delta", "mean_eta")
+        assert_same_bits(
+            lane_info._replace(mean_delta=0, mean_eta=0), info._replace(mean_delta=0, mean_eta=0)
+        )
+        for field in means:
+            np.testing.assert_allclose(
+                getattr(lane_info, field), getattr(info, field), rtol=CHEAP_POP * 2**-23
+            )
     np.testing.assert_array_equal(lanes[0].population.delta[:, 0], np.float32(rates))
 
 
