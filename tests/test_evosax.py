@@ -3,7 +3,9 @@ against evosax driven by hand with the same keys: on a vector problem, and insid
 quadruped."""
 
 import dataclasses
+import functools
 
+import chex
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -162,6 +164,52 @@ def test_every_strategy_runs_and_its_archive_never_worsens(name, start):
     assert np.isnan(state.population.delta).all() and np.isnan(state.population.eta).all()
 
 
+RUNTIME_OPTIONS = [  # (strategy, option, two values)
+    ("open_es", "learning_rate", 0.01, 0.1),
+    ("pgpe", "std_init", 1.0, 0.3),
+    ("cma_es", "std_init", 1.0, 0.3),
+    ("cma_es", "c_mean", 1.0, 0.5),
+    ("differential_evolution", "crossover_rate", 0.9, 0.3),
+    ("pso", "inertia_coeff", 0.75, 0.3),
+]
+
+
+@pytest.mark.parametrize(("name", "option", "first", "second"), RUNTIME_OPTIONS)
+def test_two_values_of_a_numeric_option_run_through_one_program(name, option, first, second, start):
+    """A strategy's numeric options are runtime params: both values through one compiled
+    program give the bits of each value compiled alone, and differ from each other."""
+    entry = algorithms.lookup(f"evosax.{name}")
+    algs = [entry.make(N, entry.options(**{option: v})) for v in (first, second)]
+    population, objectives = start
+    key = jax.random.key(4)
+
+    def evolve(params, alg=algs[0]):
+        state = alg.init(population, objectives, INIT_KEY, params)
+        return algorithms.run(alg, state, key, sphere_objectives, G, params)
+
+    chex.clear_trace_counter()
+    shared = jax.jit(chex.assert_max_traces(evolve, n=1))
+    runs = []
+    for alg in algs:
+        alone = jax.jit(functools.partial(evolve, None, alg))()
+        runs.append(shared(alg.params))
+        for a, b in zip(jax.tree.leaves(runs[-1]), jax.tree.leaves(alone), strict=True):
+            assert np.asarray(a).tobytes() == np.asarray(b).tobytes()
+    assert not np.array_equal(runs[0][0].objectives, runs[1][0].objectives)
+
+
+def test_init_takes_its_key():
+    """A strategy whose init draws (CR-FM-NES's first direction v ~ N(0, I / D)) starts from the
+    key given to init, not from a fixed one."""
+    population = algorithms.vector_population(jax.random.key(3), N, D)
+    objectives = sphere_objectives(population)[0]
+    alg = algorithms.lookup("evosax.cr_fm_nes").make(N, None)
+    states = [alg.init(population, objectives, jax.random.key(k)) for k in (0, 0, 1)]
+    leaves = [np.concatenate([np.ravel(x) for x in jax.tree.leaves(s.strategy)]) for s in states]
+    np.testing.assert_array_equal(leaves[0], leaves[1])
+    assert not np.array_equal(leaves[0], leaves[2])
+
+
 @jax.numpy_dtype_promotion("standard")
 def test_switches_on_or_evolved_from_extra_parameters():
     pop = genome.init_population(jax.random.key(0), N, num_hidden=3)
@@ -252,7 +300,8 @@ def test_study_lanes_equal_evosax_driven_by_hand(mixed):
             strategy = CMA_ES(POP, jnp.zeros(int(np.prod(shape))))
             params = strategy.default_params.replace(std_init=1.0)
             x0 = pop.omega.reshape(POP, -1)
-            state = strategy.init(INIT_KEY, x0[jnp.argmin(f0)], params)
+            init_key = jax.random.fold_in(jax.random.fold_in(seed_key, 0), 1)  # the study's
+            state = strategy.init(init_key, x0[jnp.argmin(f0)], params)
             k_ask, k_tell = jax.random.split(jax.random.fold_in(seed_key, 1))
             x, state = strategy.ask(k_ask, state, params)
             candidates = genome.Genome(
