@@ -54,7 +54,13 @@ import pydantic
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
-from evoloco.algorithms import ALGORITHMS, EVOSAX_PREFIX, THESIS_ALGORITHMS, lookup
+from evoloco.algorithms import (
+    ALGORITHMS,
+    EVOSAX_PREFIX,
+    THESIS_ALGORITHMS,
+    WeightedSumOptions,
+    lookup,
+)
 from evoloco.controllers import ARCHITECTURES
 from evoloco.creature import QuadrupedSpec
 
@@ -392,7 +398,8 @@ def _algorithm_options(name: str, given: Any) -> dict[str, Any]:
         raise ConfigError(
             _message(err.errors()[0], _options_model(options_type), {"options": given}, key)
         ) from None
-    weights = getattr(record.options, "weights", None)
+    weighted = isinstance(record.options, WeightedSumOptions)
+    weights = record.options.weights if weighted else None
     if weights is not None and len(weights) != NUM_OBJECTIVES:
         raise ConfigError(
             f"{key}.weights must be a list of {NUM_OBJECTIVES} numbers, one per objective "

@@ -167,7 +167,7 @@ def test_bad_evosax_keys_name_the_strategies(override, words):
 
 def test_without_evosax_the_error_says_how_to_install_it(monkeypatch):
     monkeypatch.setitem(sys.modules, "evosax", None)  # `import evosax` fails as if not installed
-    monkeypatch.delitem(sys.modules, "evoloco.evosax_adapter", raising=False)
+    monkeypatch.delitem(sys.modules, "evoloco.algorithms.evosax_strategies", raising=False)
     for override, name in (("study.algorithms=[spam]", "spam"), ("algorithms.nsga3.x=1", "nsga3")):
         with pytest.raises(ConfigError) as err:
             load_config("quick", [override])
