@@ -1,7 +1,9 @@
 """The `evoloco` command: evolve, study, report, reproduce, render, bench, config.
 
-Exit codes: 0 done (or stopped by run.stop_after, with a checkpoint), 1 the run, report or video
-could not be made, 2 bad command line or config, 130 interrupted by Ctrl-C, 143 by SIGTERM.
+Exit codes: 0 done (or stopped by run.stop_after, with a checkpoint; or a reader of standard
+output that closed it early, as `| head` does, which ends the command quietly), 1 the run, report
+or video could not be made, 2 bad command line, config or environment variable, 130 interrupted by
+Ctrl-C, 143 by SIGTERM.
 
 Signals: a command runs in a worker thread while the main thread waits for it and handles
 SIGINT (Ctrl-C) and SIGTERM, so both work at every stage. While generations run, the first one
@@ -42,11 +44,13 @@ def _persistent_compile_cache() -> None:
     JAX's persistent cache in jax/, MJX-Warp's kernels in warp/.
 
     JAX_COMPILATION_CACHE_DIR or WARP_CACHE_PATH, where set, win; EVOLOCO_COMPILE_CACHE=0 turns
-    both caches off (Warp then keeps its own default cache).
+    both caches off (Warp then keeps its own default cache); any value but 0 and 1 is refused
+    before a command runs (evoloco.config.environment). An empty EVOLOCO_CACHE_DIR is unset.
     """
     if os.environ.get("EVOLOCO_COMPILE_CACHE", "1") == "0":
         return
-    root = Path(os.environ.get("EVOLOCO_CACHE_DIR", Path.home() / ".cache" / "evoloco"))
+    given = os.environ.get("EVOLOCO_CACHE_DIR", "")
+    root = Path(given).expanduser() if given else Path.home() / ".cache" / "evoloco"
     os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", str(root / "jax"))
     os.environ.setdefault("WARP_CACHE_PATH", str(root / "warp"))
     os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "1")
@@ -133,9 +137,7 @@ examples:
   evoloco evolve --resume runs/try1
 """,
     )
-    p.add_argument(
-        "--config", default="quick", help="config file or name in configs/ (default: quick)"
-    )
+    p.add_argument("--config", help="config file or name in configs/ (default: quick)")
     p.add_argument(
         "--algorithm",
         nargs="+",
@@ -241,8 +243,10 @@ examples:
     p.add_argument(
         "--fps", type=int, help="target frame rate (default: run.fps); the video plays in real time"
     )
-    p.add_argument("--format", choices=("mp4", "gif"), default="mp4")
-    p.add_argument("--output", help="output file (default: RUN_DIR/<name>.<format>)")
+    p.add_argument(
+        "--format", choices=("mp4", "gif"), help="mp4 or gif (default: --output's suffix, or mp4)"
+    )
+    p.add_argument("--output", help="output file, .mp4 or .gif (default: RUN_DIR/<name>.<format>)")
 
     p = command(
         "bench",

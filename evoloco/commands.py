@@ -31,25 +31,82 @@ def _error(message: str) -> None:
     print(f"evoloco: error: {message}", file=sys.stderr)
 
 
+class OutputError(Exception):
+    """Standard output could not be written (a full disk behind > FILE, /dev/full)."""
+
+
+class _ReaderGone(Exception):
+    """The reader of standard output closed it (`evoloco config thesis | head -1`)."""
+
+
+def say(text: str = "") -> None:
+    """print(text) to standard output, flushed; its faults as OutputError or _ReaderGone."""
+    try:
+        print(text)
+        sys.stdout.flush()
+    except BrokenPipeError:
+        raise _ReaderGone from None
+    except OSError as err:
+        raise OutputError(
+            f"cannot write to standard output: {err.strerror or err} "
+            f"({errno.errorcode.get(err.errno, err.errno)}); send it to another file or disk"
+        ) from None
+
+
+def _drop_stdout() -> None:
+    """Point standard output at /dev/null, so that the interpreter's last flush is quiet."""
+    with contextlib.suppress(OSError, ValueError):
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+
+
+# the fix for a filesystem fault, by errno; {place} is what to change: a run's --out-dir, or for
+# report and render (which write into an existing run) where the run is
 OS_FIXES = {
-    errno.ENOSPC: "free some space there or choose another --out-dir",
-    errno.EDQUOT: "free some space there or choose another --out-dir",
-    errno.EROFS: "it is read-only: choose another --out-dir (or copy the run elsewhere)",
-    errno.EACCES: "make it writable or choose another --out-dir",
-    errno.EPERM: "make it writable or choose another --out-dir",
-    errno.ENOTDIR: "a file stands where a folder must be: choose another --out-dir",
-    errno.EEXIST: "a file stands where a folder must be: choose another --out-dir",
+    errno.ENOSPC: "free some space there or {elsewhere}",
+    errno.EDQUOT: "free some space there or {elsewhere}",
+    errno.EROFS: "it is read-only: {elsewhere}",
+    errno.EACCES: "make it writable or {elsewhere}",
+    errno.EPERM: "make it writable or {elsewhere}",
+    errno.ENOTDIR: "a file stands where a folder must be: {elsewhere}",
+    errno.EEXIST: "a file stands where a folder must be: {elsewhere}",
+    errno.ENOENT: "make that folder, or {elsewhere}",
+    errno.ELOOP: "symbolic links there point at each other: {elsewhere}",
     errno.ENAMETOOLONG: "choose a shorter --name or --out-dir",
     errno.ENOTEMPTY: "it exists already: choose another --name",
 }
+ELSEWHERE = {
+    "report": "copy the run to a writable disk and report it there",
+    "render": "give --output on a writable disk (or copy the run there)",
+}
+RUN_ELSEWHERE = "choose another --out-dir"
 
 
-def os_error_line(err: OSError) -> str:
-    """One line for a filesystem fault: the path, the system's words, the errno and a fix."""
+def os_error_line(err: OSError, command: str = "evolve") -> str:
+    """One line for a filesystem fault: the path, the system's words, the errno and a fix (the
+    fix of `command`: a run moves with --out-dir, a report or video with the run)."""
     where = f"{err.filename}: " if err.filename is not None else ""
     code = errno.errorcode.get(err.errno, str(err.errno)) if err.errno else type(err).__name__
     fix = OS_FIXES.get(err.errno)
+    if fix:
+        fix = fix.format(elsewhere=ELSEWHERE.get(command, RUN_ELSEWHERE))
+        if command in ELSEWHERE and "--name" in fix:
+            fix = None
     return f"{where}{err.strerror or err} ({code}){f'; {fix}' if fix else ''}"
+
+
+def _device_memory(err: BaseException) -> str | None:
+    """The line for XLA running out of device memory (RESOURCE_EXHAUSTED); None for others."""
+    text = str(err)
+    if "RESOURCE_EXHAUSTED" not in text:
+        return None
+    first = next((ln for ln in text.splitlines() if "RESOURCE_EXHAUSTED" in ln), text)
+    return (
+        f"out of memory on the device ({config_mod.clip(first.strip(), 160)}): simulate fewer "
+        "creatures at once (run.max_batch) or fewer in all (evolution.population, seeds, "
+        "architectures, algorithms)"
+    )
 
 
 def _run_overrides(args: argparse.Namespace) -> list[str]:
@@ -93,6 +150,11 @@ def _flag_text(flag: str, value: object) -> str:
 
 def _resume(args: argparse.Namespace, stop: runner.StopRequest) -> int:
     run_dir = Path(args.resume)
+    if getattr(args, "config", None):
+        raise config_mod.ConfigError(
+            f"--config {config_mod.clip(args.config)}: a resumed run keeps the config it was "
+            f"started with ({run_dir / rundir.CONFIG}); drop --config"
+        )
     fixed = _given(args, [f for f in EXPERIMENT_FLAGS if f != "generations"])
     if fixed:
         raise config_mod.ConfigError(
@@ -149,7 +211,12 @@ def _run_and_report(
                 log(f"video {render.render_run(run_dir)}")
             except render.RenderError as err:
                 log(f"warning: no video: {err}; `evoloco render {run_dir}` makes it later")
-        print(report.summary_text(run_dir))
+            except OSError as err:
+                log(
+                    f"warning: no video: {os_error_line(err, 'render')}; "
+                    f"`evoloco render {run_dir}` makes it later"
+                )
+        say(report.summary_text(run_dir))
     return run_dir
 
 
@@ -158,8 +225,9 @@ def cmd_evolve(args: argparse.Namespace, stop: runner.StopRequest) -> int:
         return _resume(args, stop)
     given = _given(args, list(EXPERIMENT_FLAGS))
     shortcuts = [f"{EXPERIMENT_FLAGS[flag]}={json.dumps(value)}" for flag, value in given]
-    config = config_mod.load_config(args.config, shortcuts + _run_overrides(args))
-    _log_base(args.config)
+    name = args.config or "quick"
+    config = config_mod.load_config(name, shortcuts + _run_overrides(args))
+    _log_base(name)
     _run_and_report(config, stop)
     return EXIT_OK
 
@@ -209,21 +277,33 @@ def _run_sweep_dir(parent: Path, overrides: list[str], stop: runner.StopRequest)
 
 
 def cmd_report(args: argparse.Namespace) -> int:
-    written = report.write_report(args.run_dir, plots=not args.no_plots)
+    with rundir.reading(args.run_dir, "reporting it"):
+        written = report.write_report(args.run_dir, plots=not args.no_plots)
+        summary = report.summary_text(args.run_dir)
     for path in written:
-        print(path)
-    print()
-    print(report.summary_text(args.run_dir))
+        say(str(path))
+    say()
+    say(summary)
     return EXIT_OK
 
 
 def cmd_render(args: argparse.Namespace) -> int:
     common = dict(width=args.width, height=args.height, fps=args.fps, fmt=args.format)
-    if args.each_arch:
-        if args.arch or args.output:
-            raise render.RenderError(
-                "--each-arch writes one file per architecture: drop --arch and --output"
+    if args.each_arch and (args.arch or args.output):
+        raise ConfigError("--each-arch writes one file per architecture: drop --arch and --output")
+    render.output_path(args.output, args.format)  # a bad --output refused before anything
+    with rundir.reading(args.run_dir, "rendering it"):
+        if not args.each_arch:
+            path = render.render_run(
+                args.run_dir,
+                algorithm=args.algorithm,
+                architecture=args.arch,
+                seed=args.seed,
+                out=args.output,
+                **common,
             )
+            say(str(path))
+            return EXIT_OK
         res = rundir.load_results(args.run_dir)
         for arch in res.architectures:
             path = render.render_run(
@@ -234,17 +314,7 @@ def cmd_render(args: argparse.Namespace) -> int:
                 seed=args.seed,
                 **common,
             )
-            print(path)
-        return EXIT_OK
-    path = render.render_run(
-        args.run_dir,
-        algorithm=args.algorithm,
-        architecture=args.arch,
-        seed=args.seed,
-        out=args.output,
-        **common,
-    )
-    print(path)
+            say(str(path))
     return EXIT_OK
 
 
@@ -273,9 +343,9 @@ def cmd_bench(args: argparse.Namespace) -> int:
                 + "; benchmarks run from a source checkout of evoloco (cd into it)"
             )
             return EXIT_FAILED
-        print("benchmarks (evoloco bench NAME [ARGS...]):")
+        say("benchmarks (evoloco bench NAME [ARGS...]):")
         for name, path in sorted(scripts.items()):
-            print(f"  {name:20s} {path}")
+            say(f"  {name:20s} {path}")
         return EXIT_OK
     name = args.name[:-3] if args.name.endswith(".py") else args.name
     if name not in scripts:
@@ -293,22 +363,22 @@ def cmd_bench(args: argparse.Namespace) -> int:
 def cmd_config(args: argparse.Namespace) -> int:
     if args.list:
         for name in config_mod.available_configs():
-            print(name)
+            say(name)
         return EXIT_OK
     points = config_mod.load_sweep(args.config, args.overrides)
     note = config_mod.base_note(args.config)
-    if note:
-        print(f"# {note}")
+    lines = [f"# {note}"] if note else []
     for label, cfg in points:
         if label:
-            print(f"# sweep point {label}")
-        print(config_mod.to_yaml(cfg), end="")
-        print(f"# config hash {config_mod.config_hash(cfg)}")
+            lines.append(f"# sweep point {label}")
+        lines.append(config_mod.to_yaml(cfg).rstrip("\n"))
+        lines.append(f"# config hash {config_mod.config_hash(cfg)}")
+    say("\n".join(lines))
     return EXIT_OK
 
 
 def _print_versions() -> int:
-    print(rundir.to_json(runner.versions()))
+    say(rundir.to_json(runner.versions()))
     return EXIT_OK
 
 
@@ -386,11 +456,18 @@ def run(args: argparse.Namespace) -> int:
     except ConfigError as err:
         _error(str(err))
         return EXIT_USAGE
+    except (_ReaderGone, BrokenPipeError):  # `| head`: the reader has what it wanted
+        _drop_stdout()
+        return EXIT_OK
+    except OutputError as err:
+        _drop_stdout()
+        _error(str(err))
+        return EXIT_FAILED
     except (rundir.RunDirError, runner.RunError, report.ReportError, render.RenderError) as err:
         _error(str(err))
         return EXIT_FAILED
     except OSError as err:  # a full disk, a read-only folder, ...: written files stay whole
-        _error(os_error_line(err))
+        _error(os_error_line(err, args.command or "evolve"))
         return EXIT_FAILED
     except MemoryError:
         _error(
@@ -407,3 +484,9 @@ def run(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         print("\nevoloco: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except RuntimeError as err:  # XLA's RESOURCE_EXHAUSTED: the device's memory, in one line
+        line = _device_memory(err)
+        if line is None:
+            raise
+        _error(line)
+        return EXIT_FAILED

@@ -54,7 +54,7 @@ import pydantic
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
-from evoloco.algorithms import ALGORITHMS, EVOSAX_PREFIX, THESIS_ALGORITHMS, lookup
+from evoloco.algorithms import ALGORITHMS, EVOSAX_PREFIX, THESIS_ALGORITHMS, evosax_names, lookup
 from evoloco.controllers import ARCHITECTURES
 from evoloco.creature import QuadrupedSpec
 
@@ -74,14 +74,37 @@ class ConfigError(ValueError):
     """A config that cannot be used; the message names the key and what is allowed."""
 
 
+def closest(name: str, allowed: Iterable[str]) -> str | None:
+    """The allowed name closest to `name`, ignoring case (nntype0 -> NNType0); None: none close."""
+    by_case = {a.lower(): a for a in allowed}
+    close = difflib.get_close_matches(str(name).lower(), list(by_case), n=1)
+    return by_case[close[0]] if close else None
+
+
+def _lookup(name: str) -> Any:
+    """lookup(name), its unknown-name error with the closest name ignoring case."""
+    try:
+        return lookup(name)
+    except ValueError as err:
+        message = str(err)
+        if not message.startswith("unknown algorithm"):
+            raise
+        known = (*ALGORITHMS, *(evosax_names() or ()))
+        close = closest(name, known)
+        message = re.sub(r" Did you mean '[^']*'\?", "", message)
+        if close:
+            message = message.replace(". Allowed:", f". Did you mean '{close}'? Allowed:", 1)
+        raise ValueError(message) from None
+
+
 def _names(values: tuple[str, ...], allowed: tuple[str, ...]) -> None:
     """Raise ValueError unless `values` is a non-empty list of allowed names without repeats."""
     if not values:
         raise ValueError(f"must be a non-empty list from {', '.join(allowed)}")
     for value in values:
         if value not in allowed:
-            close = difflib.get_close_matches(value, allowed, n=1)
-            hint = f" Did you mean '{close[0]}'?" if close else ""
+            close = closest(value, allowed)
+            hint = f" Did you mean '{close}'?" if close else ""
             raise ValueError(f"unknown name {_show(value)}.{hint} Allowed: {', '.join(allowed)}")
     if len(set(values)) != len(values):
         raise ValueError("must be a list without repeats")
@@ -138,10 +161,17 @@ class StudyConfig(BaseModel):
                 f"must be a non-empty list of {', '.join(ALGORITHMS)}, evosax.<strategy>"
             )
         for name in names:
-            lookup(name)  # its error names every allowed name (or how to install evosax)
+            _lookup(name)  # its error names every allowed name (or how to install evosax)
         if len(set(names)) != len(names):
             raise ValueError("must be a list without repeats")
         return names
+
+
+def _control(text: str) -> str:
+    """The first control character of `text` (a newline would split the log lines; NUL ends a
+    path), named; "" for none."""
+    found = next((c for c in text if ord(c) < 32 or ord(c) == 127), None)
+    return "" if found is None else {"\0": "a NUL", "\n": "a newline"}.get(found, repr(found))
 
 
 class RunConfig(BaseModel):
@@ -184,8 +214,10 @@ class RunConfig(BaseModel):
     def _folder_name(cls, name: str | None) -> str | None:
         if name is not None and (not name or "/" in name or name in (".", "..")):
             raise ValueError("must be null or a folder name without '/'")
-        if name is not None and "\0" in name:
-            raise ValueError("must be a folder name without a NUL character")
+        if name is not None and _control(name):
+            raise ValueError(
+                f"must be a folder name without control characters (it has {_control(name)})"
+            )
         if name is not None and len(os.fsencode(name)) > NAME_MAX:
             raise ValueError(f"must be a folder name of at most {NAME_MAX} bytes")
         return name
@@ -193,8 +225,10 @@ class RunConfig(BaseModel):
     @field_validator("out_dir")
     @classmethod
     def _folder_path(cls, out_dir: str) -> str:
-        if "\0" in out_dir:
-            raise ValueError("must be a folder path without a NUL character")
+        if _control(out_dir):
+            raise ValueError(
+                f"must be a folder path without control characters (it has {_control(out_dir)})"
+            )
         return out_dir
 
 
@@ -212,6 +246,11 @@ class Config(BaseModel):
 
 
 # ----------------------------------------------------------------------------- messages
+
+
+def clip(text: str, most: int = 80) -> str:
+    """`text` cut to `most` characters (with an ellipsis): a long --set is not echoed whole."""
+    return text if len(text) <= most else text[: most - 3] + "..."
 
 
 def _show(value: Any) -> str:
@@ -233,11 +272,11 @@ def _yaml_type(value: Any) -> str:
 def _unknown(key: str, allowed: Iterable[str], what: str = "key") -> ConfigError:
     allowed = list(allowed)
     parent, _, leaf = key.rpartition(".")
-    close = difflib.get_close_matches(leaf, allowed, n=1)
-    hint = f" Did you mean '{close[0]}'?" if close else ""
-    where = f" in '{parent}'" if parent else ""
+    close = closest(leaf, allowed)
+    hint = f" Did you mean '{close}'?" if close else ""
+    where = f" in '{clip(parent)}'" if parent else ""
     return ConfigError(
-        f"unknown {what} '{key}'.{hint} Allowed{where}: {', '.join(allowed) or '(none)'}"
+        f"unknown {what} '{clip(key)}'.{hint} Allowed{where}: {', '.join(allowed) or '(none)'}"
     )
 
 
@@ -380,7 +419,7 @@ def _algorithm_options(name: str, given: Any) -> dict[str, Any]:
     """The options given for one algorithm, validated against lookup(name).options."""
     key = f"algorithms.{name}"
     try:
-        options_type = lookup(name).options
+        options_type = _lookup(name).options
     except (ValueError, ImportError) as err:
         raise ConfigError(f"{key}: {err}") from None
     given = {} if given is None else given
@@ -441,17 +480,62 @@ def _from_dict(data: dict[str, Any]) -> Config:
     algorithms = {name: _algorithm_options(name, opts) for name, opts in (given or {}).items()}
     config = config.model_copy(update={"algorithms": algorithms})
     _check_creature_integers(config.creature)
+    _check_float32(config)
     _check_factories(config)
     return config
 
 
+# the most physics steps per control step and solver iterations per physics step: past these a
+# generation takes days (the defaults are 4, 20 and 10; MuJoCo's own 100 and 50)
+CREATURE_MOST = {"substeps": 1000, "iterations": 1000, "ls_iterations": 1000}
+
+
 def _check_creature_integers(spec: QuadrupedSpec) -> None:
-    """The creature's integers (substeps, solver iterations) go to MuJoCo and the device as int32:
-    refuse what does not fit instead of failing in generation 0."""
+    """The creature's integers (substeps, solver iterations) go to MuJoCo and the device as int32,
+    and multiply the work of every evaluation: refuse what does not fit, or CREATURE_MOST,
+    instead of failing in generation 0 or running it for days."""
     for f in dataclasses.fields(spec):
         value = getattr(spec, f.name)
         if isinstance(value, int) and not isinstance(value, bool) and value >= INT32:
             raise ConfigError(f"creature.{f.name} must be an integer < 2^31, got {_show(value)}")
+        most = CREATURE_MOST.get(f.name)
+        if most is not None and value > most:
+            raise ConfigError(
+                f"creature.{f.name} must be an integer <= {most}, got {_show(value)}: each of "
+                "them multiplies the physics of every evaluation (a generation would take days)"
+            )
+
+
+F32_MAX = 3.4028234663852886e38  # the largest finite float32
+F32_SMALLEST = 2.0**-149  # the smallest float32 above 0; half of it and less round to 0
+
+
+def _float32_problem(value: Any, key: str) -> str | None:
+    """The message for a number the device's float32 turns into inf or 0; None where it fits."""
+    if isinstance(value, dict):
+        found = (_float32_problem(v, f"{key}.{k}") for k, v in value.items())
+        return next((m for m in found if m), None)
+    if isinstance(value, (list, tuple)):
+        found = (_float32_problem(v, key) for v in value)
+        return next((m for m in found if m), None)
+    if not isinstance(value, float) or not math.isfinite(value):
+        return None
+    if abs(value) > F32_MAX or 0 < abs(value) < F32_SMALLEST:
+        return (
+            f"{key} must be a number float32 holds (0, or a magnitude in [1.4e-45, 3.4e38]: the "
+            f"device computes in float32, where it would be {'inf' if value else 0}), got "
+            f"{_show(value)}"
+        )
+    return None
+
+
+def _check_float32(config: Config) -> None:
+    """Refuse a float of the experiment that float32 makes inf or 0 (1e308, 1e-300)."""
+    data = to_dict(config)
+    for section in ("creature", "evolution", "algorithms"):
+        message = _float32_problem(data[section], section)
+        if message:
+            raise ConfigError(message)
 
 
 # ----------------------------------------------------------------------------- loading
@@ -490,12 +574,49 @@ def resolve_config_path(path_or_name: str | os.PathLike) -> Path:
     raise ConfigError(f"config file not found: '{text}'.{hint}")
 
 
+MAX_FILE_BYTES = 2**20  # a config file larger than 1 MiB is refused (it is a few KB)
+MAX_NODES = 100_000  # values in one YAML document, every alias expanded (an alias bomb is refused)
+MAX_DEPTH = 32  # nesting of YAML collections, aliases expanded (a config nests 3 or 4 deep)
+INT_TAG = "tag:yaml.org,2002:int"
+
+
+class YAMLRefused(yaml.constructor.ConstructorError):
+    """YAML that is well formed but refused: past a bound, or a key that is not a plain value."""
+
+
+def _too_big(problem: str, mark: Any) -> yaml.YAMLError:
+    return YAMLRefused(None, None, problem, mark)
+
+
 class _UniqueKeyLoader(yaml.SafeLoader):
-    """yaml.SafeLoader that refuses a mapping with the same key twice."""
+    """yaml.SafeLoader with YAML 1.2 integers (017 is 17, not YAML 1.1's octal 15; 1:30 is a
+    string, not 90), that refuses a mapping with the same key twice, a key that is not a plain
+    value (`? [a, b]`), nesting deeper than MAX_DEPTH and more than MAX_NODES values (aliases
+    expanded), before anything is built."""
+
+    _depth = 0
+
+    def compose_node(self, parent: Any, index: Any) -> Any:
+        self._depth += 1
+        try:
+            if self._depth > MAX_DEPTH:
+                mark = self.peek_event().start_mark
+                raise _too_big(f"nested deeper than {MAX_DEPTH} levels", mark)
+            return super().compose_node(parent, index)
+        finally:
+            self._depth -= 1
+
+    def compose_document(self) -> Any:
+        node = super().compose_document()
+        _check_expanded(node)
+        return node
 
     def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict:
         seen = set()
         for key_node, _ in node.value:
+            if not isinstance(key_node, yaml.ScalarNode):
+                kind = "list" if isinstance(key_node, yaml.SequenceNode) else "mapping"
+                raise _too_big(f"a key must be a plain name, not a {kind}", key_node.start_mark)
             key = self.construct_object(key_node, deep=True)
             if key in seen:
                 raise yaml.constructor.ConstructorError(
@@ -503,6 +624,61 @@ class _UniqueKeyLoader(yaml.SafeLoader):
                 )
             seen.add(key)
         return super().construct_mapping(node, deep=deep)
+
+    def construct_yaml_int(self, node: yaml.ScalarNode) -> int:
+        """YAML 1.2 core integers: decimal (leading zeros allowed, _ between digits), 0o, 0x."""
+        text = self.construct_scalar(node).replace("_", "")
+        sign, digits = (-1, text[1:]) if text[:1] == "-" else (1, text.lstrip("+"))
+        base = {"0o": 8, "0x": 16}.get(digits[:2].lower(), 10)
+        return sign * int(digits[2:] if base != 10 else digits, base)
+
+
+def _check_expanded(root: Any) -> None:
+    """Refuse a document whose values, every alias expanded, number more than MAX_NODES or nest
+    deeper than MAX_DEPTH, or that holds itself (a recursive alias); shared nodes are measured
+    once, so the check takes time in the size of the text."""
+    measured: dict[int, tuple[int, int]] = {}  # id(node) -> (values, depth) expanded
+    open_: set[int] = set()
+
+    def measure(node: Any, depth: int) -> tuple[int, int]:
+        key = id(node)
+        if key in open_:
+            raise _too_big("an alias refers to the value that holds it", node.start_mark)
+        if key not in measured:
+            if depth > MAX_DEPTH:
+                raise _too_big(
+                    f"nested deeper than {MAX_DEPTH} levels (aliases expanded)", node.start_mark
+                )
+            open_.add(key)
+            children = (
+                node.value
+                if isinstance(node, yaml.SequenceNode)
+                else (
+                    [n for pair in node.value for n in pair]
+                    if isinstance(node, yaml.MappingNode)
+                    else []
+                )
+            )
+            size, height = 1, 1
+            for child in children:
+                n, h = measure(child, depth + 1)
+                size, height = size + n, max(height, h + 1)
+                if size > MAX_NODES:
+                    raise _too_big(
+                        f"more than {MAX_NODES} values with its aliases expanded (an alias bomb?)",
+                        node.start_mark,
+                    )
+            open_.discard(key)
+            measured[key] = (size, height)
+        size, height = measured[key]
+        if depth + height - 1 > MAX_DEPTH:
+            raise _too_big(
+                f"nested deeper than {MAX_DEPTH} levels (aliases expanded)", node.start_mark
+            )
+        return size, height
+
+    if root is not None:
+        measure(root, 1)
 
 
 # YAML 1.2 floats: PyYAML (YAML 1.1) wants a dot in a float, so that 2e-4 would be a string.
@@ -515,14 +691,22 @@ FLOAT_1_2 = re.compile(
     |\.(?:nan|NaN|NAN))$""",
     re.X,
 )
+INT_1_2 = re.compile(r"^(?:[-+]?[0-9](?:_?[0-9])*|0o[0-7]+|0x[0-9a-fA-F]+)$")
+_UniqueKeyLoader.yaml_implicit_resolvers = {
+    first: [(tag, regexp) for tag, regexp in resolvers if tag != INT_TAG]
+    for first, resolvers in yaml.SafeLoader.yaml_implicit_resolvers.items()
+}
+_UniqueKeyLoader.add_implicit_resolver(INT_TAG, INT_1_2, list("-+0123456789"))
 _UniqueKeyLoader.add_implicit_resolver("tag:yaml.org,2002:float", FLOAT_1_2, list("-+0123456789."))
+_UniqueKeyLoader.add_constructor(INT_TAG, _UniqueKeyLoader.construct_yaml_int)
 
 
 class _Dumper(yaml.SafeDumper):
-    """yaml.SafeDumper that quotes what _UniqueKeyLoader would read as a float."""
+    """yaml.SafeDumper that quotes what _UniqueKeyLoader would read as a float or an integer."""
 
 
 _Dumper.add_implicit_resolver("tag:yaml.org,2002:float", FLOAT_1_2, list("-+0123456789."))
+_Dumper.add_implicit_resolver(INT_TAG, INT_1_2, list("-+0123456789"))
 
 
 def _parse_yaml(text: str) -> Any:
@@ -530,8 +714,17 @@ def _parse_yaml(text: str) -> Any:
 
 
 def read_yaml(path: Path) -> dict[str, Any]:
+    """A config file's mapping; ConfigError for one that is unreadable, larger than
+    MAX_FILE_BYTES (read no further: /dev/zero ends), not YAML, empty or not a mapping."""
     try:
-        text = Path(path).read_text(encoding="utf-8")
+        with open(path, "rb") as f:
+            raw = f.read(MAX_FILE_BYTES + 1)
+        if len(raw) > MAX_FILE_BYTES:
+            raise ConfigError(
+                f"config '{path}' is larger than {MAX_FILE_BYTES // 2**20} MiB (a config is a few "
+                "KB): give the YAML file itself"
+            )
+        text = raw.decode("utf-8")
     except IsADirectoryError:
         raise ConfigError(f"cannot read config '{path}': it is a directory") from None
     except (OSError, UnicodeDecodeError) as err:
@@ -543,7 +736,8 @@ def read_yaml(path: Path) -> dict[str, Any]:
         mark = getattr(err, "problem_mark", None)
         where = f" (line {mark.line + 1}, column {mark.column + 1})" if mark else ""
         problem = getattr(err, "problem", None) or str(err).splitlines()[0]
-        raise ConfigError(f"config '{path}' is not valid YAML{where}: {problem}") from None
+        what = "is refused" if isinstance(err, YAMLRefused) else "is not valid YAML"
+        raise ConfigError(f"config '{path}' {what}{where}: {problem}") from None
     if data is None:
         raise ConfigError(
             f"config '{path}' is empty: give at least one of the sections {', '.join(SECTIONS)} "
@@ -562,14 +756,14 @@ def parse_override(text: str) -> tuple[list[str], Any]:
     key, sep, raw = text.partition("=")
     key = key.strip()
     if not sep or not key:
-        raise ConfigError(f"override '{text}' must look like section.key=value")
+        raise ConfigError(f"override '{clip(text)}' must look like section.key=value")
     parts = key.split(".")
     if any(not p for p in parts):
-        raise ConfigError(f"override '{text}': malformed key '{key}'")
+        raise ConfigError(f"override '{clip(text)}': malformed key '{key}'")
     try:
         value = _parse_yaml(raw) if raw.strip() else None
     except yaml.constructor.ConstructorError as err:
-        raise ConfigError(f"override '{text}': {err.problem}") from None
+        raise ConfigError(f"override '{clip(text)}': {err.problem}") from None
     except yaml.YAMLError:
         value = raw  # not YAML: take it as a plain string
     return parts, value
@@ -581,18 +775,22 @@ def _apply_override(data: dict[str, Any], parts: list[str], value: Any, text: st
         raise _unknown(parts[0], allowed_top, what="section")
     if parts[0] == "sweep":
         if len(parts) < 3:
-            raise ConfigError(f"override '{text}': sweep keys look like sweep.section.key=[...]")
+            raise ConfigError(
+                f"override '{clip(text)}': sweep keys look like sweep.section.key=[...]"
+            )
         data.setdefault("sweep", {})
         if not isinstance(data["sweep"], dict):
             raise ConfigError("sweep: expected a mapping {section.key: [values]}")
         data["sweep"][".".join(parts[1:])] = value
         return
     if len(parts) == 1:
-        raise ConfigError(f"override '{text}': name a key inside '{parts[0]}', e.g. {parts[0]}.x=1")
+        raise ConfigError(
+            f"override '{clip(text)}': name a key inside '{parts[0]}', e.g. {parts[0]}.x=1"
+        )
     if parts[0] == "algorithms":
         parts = _algorithm_key(parts, text)
     if len(parts) > (3 if parts[0] == "algorithms" else 2):
-        raise ConfigError(f"override '{text}': '{'.'.join(parts)}' is nested too deep")
+        raise ConfigError(f"override '{clip(text)}': '{'.'.join(parts)}' is nested too deep")
     node = data
     for i, part in enumerate(parts[:-1]):
         child = node.get(part)
@@ -612,7 +810,7 @@ def _algorithm_key(parts: list[str], text: str) -> list[str]:
         return parts
     if len(parts) == 2:
         raise ConfigError(
-            f"override '{text}': name a strategy, e.g. algorithms.evosax.cma_es.std_init=0.3 "
+            f"override '{clip(text)}': name a strategy, e.g. algorithms.evosax.cma_es.std_init=0.3 "
             "(algorithms.evosax.<strategy>.<option>)"
         )
     return [parts[0], f"{EVOSAX_PREFIX}{parts[2]}", *parts[3:]]
@@ -667,9 +865,20 @@ def _merged(under: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
 
 
 def _file_data(path: Path) -> dict[str, Any]:
-    """A config file's sections, with those it does not name from its base (recursively)."""
+    """A config file's sections, with those it does not name from its base (recursively).
+
+    A section left empty (null) in a config without a base is refused: it would silently run the
+    built-in defaults, the thesis-size study."""
     data: dict[str, Any] = {}
-    for _, sections in reversed(config_chain(path)):
+    chain = config_chain(path)
+    empty = [k for k in SECTIONS if k in chain[0][1] and chain[0][1][k] is None]
+    if len(chain) == 1 and empty:
+        raise ConfigError(
+            f"{path}: section '{empty[0]}' is empty and the config names no base to fill it, so "
+            "the built-in defaults (the thesis study, hours on a GPU) would run: give its keys, "
+            f"name a base (e.g. base: quick), or write `{empty[0]}: {{}}` for the defaults"
+        )
+    for _, sections in reversed(chain):
         data = _merged(data, sections)
     return data
 
@@ -712,12 +921,17 @@ def _load_data(
     return file_data, data, path
 
 
+def _json(data: Any) -> str:
+    """data as canonical JSON: 30 and 30.0 differ (in Python they are equal)."""
+    return json.dumps(data, sort_keys=True)
+
+
 def _validate(data: dict, file_data: dict, path: Path | None) -> Config:
     """_from_dict(data); an error that the file alone already has is prefixed with its path."""
     try:
         return _from_dict(data)
     except ConfigError as err:
-        if path is not None and data != file_data:
+        if path is not None and _json(data) != _json(file_data):
             try:
                 _from_dict(file_data)
             except ConfigError as file_err:
@@ -758,8 +972,12 @@ def load_sweep(
     """
     file_data, data, path = _load_data(path_or_name, overrides)
     sweep = data.pop("sweep", None) or {}
-    file_data.pop("sweep", None)
+    file_sweep = file_data.pop("sweep", None)
     where = f"{path}: " if path is not None else ""
+    # a sweep point's error is the file's only where the sweep and the rest are the file's own
+    point_where = (
+        where if _json(sweep) == _json(file_sweep or {}) and _json(data) == _json(file_data) else ""
+    )
     if not isinstance(sweep, dict):
         raise ConfigError(f"{where}sweep: expected a mapping {{section.key: [values]}}")
     if not sweep:
@@ -798,7 +1016,7 @@ def load_sweep(
         try:
             points.append((label, _from_dict(point)))
         except ConfigError as err:
-            raise ConfigError(f"{where}sweep point {label}: {err}") from None
+            raise ConfigError(f"{point_where}sweep point {clip(label)}: {err}") from None
     return points
 
 
@@ -838,10 +1056,42 @@ def parse_bytes(text: str) -> int | str:
     return int(value) if math.isfinite(value) and value == int(value) else text
 
 
+GL_BACKENDS = ("egl", "osmesa", "glfw")  # MUJOCO_GL values MuJoCo knows
+GL_OFF = ("", "disable", "disabled", "off", "false", "0")  # no backend asked for: try them all
+
+
+def gl_backend(env: dict[str, str] | None = None) -> str:
+    """The OpenGL backend asked for (MUJOCO_GL, which evoloco.cli keeps in EVOLOCO_MUJOCO_GL),
+    lower-case; "" where none is; ConfigError for one MuJoCo does not know."""
+    env = os.environ if env is None else env
+    name = "EVOLOCO_MUJOCO_GL" if "EVOLOCO_MUJOCO_GL" in env else "MUJOCO_GL"
+    text = env.get(name, "")
+    if text.lower() in GL_OFF:
+        return ""
+    if text.lower() not in GL_BACKENDS:
+        raise ConfigError(
+            f"MUJOCO_GL must be one of {', '.join(GL_BACKENDS)} (or unset: evoloco tries egl, "
+            f"then osmesa), got {clip(text)!r}"
+        )
+    return text.lower()
+
+
+def _check_unrecorded(env: dict[str, str]) -> None:
+    """The variables that steer no result (so are not recorded): the compile cache, OpenGL."""
+    cache = env.get("EVOLOCO_COMPILE_CACHE", "")
+    if cache not in ("", "0", "1"):
+        raise ConfigError(
+            f"EVOLOCO_COMPILE_CACHE must be 1 (keep compiled programs, the default) or 0 (off), "
+            f"got {clip(cache)!r}"
+        )
+    gl_backend(env)
+
+
 def environment(env: dict[str, str] | None = None) -> Environment:
     """The EVOLOCO_* settings of `env` (default os.environ), validated; ConfigError names the
-    variable and what it takes."""
+    variable and what it takes. EVOLOCO_COMPILE_CACHE and MUJOCO_GL are checked too."""
     env = os.environ if env is None else env
+    _check_unrecorded(env)
     given: dict[str, Any] = {}
     for name in Environment.model_fields:
         text = env.get(name, "")

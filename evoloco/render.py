@@ -14,19 +14,31 @@ either fails with a RenderError that says what to install:
 The camera is a free camera that tracks the torso (the body of the free joint) from the
 front-left; the floor gets a checker texture (rendering only) so that motion shows.
 
-Frames are taken every `stride` control steps, stride = round(1 / (control_dt * fps)), and the
-video plays at 1 / (control_dt * stride) frames per second: real time.
+The video plays at the frame rate asked for (run.fps, --fps), in real time: frame i shows the
+control step nearest to time i / fps (`frame_steps`).
+
+Every video is checked before it is announced: the worker writes it under a temporary name in a
+folder beside the output (`.NAME.<random>.render/`), the caller probes it (frame count, frame rate,
+duration) and only then renames it into place, so that a full or read-only disk never leaves a
+missing or unplayable file announced, and no good video is replaced by a bad one. The worker dies
+with its caller (Linux: PR_SET_PDEATHSIG) and then removes the temporary folder and its encoder, so
+a killed `render` leaves no worker behind that writes a video later.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import ctypes
 import dataclasses
+import errno
 import json
 import os
+import secrets
+import shutil
+import signal
 import subprocess
 import sys
-import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -44,17 +56,30 @@ INSTALL_HINT = (
 )
 
 
+FORMATS = ("mp4", "gif")
+WRITE_FAILED = 3  # the worker's exit code when the frames were made but the video not written
+
+
 class RenderError(RuntimeError):
     """No frames or no video could be made; the message says why and what to install."""
 
 
-def frame_stride(control_dt: float, fps: int) -> int:
-    return max(1, round(1.0 / (control_dt * fps)))
+def playback_fps(suffix: str, fps: float) -> float:
+    """The frame rate a video of `suffix` plays at when `fps` is asked for: fps for an MP4; for a
+    GIF, whose frame delays are whole hundredths of a second (2 at least), 100 / round(100 / fps)
+    (30 asked: 33.3)."""
+    if suffix.lstrip(".").lower() != "gif":
+        return float(fps)
+    return 100.0 / min(50, max(2, round(100.0 / fps)))
 
 
-def video_fps(control_dt: float, fps: int) -> float:
-    """Playback rate that shows the gait in real time."""
-    return 1.0 / (control_dt * frame_stride(control_dt, fps))
+def frame_steps(num_states: int, control_dt: float, fps: float) -> np.ndarray:
+    """The control steps shown, (F,) int: frame i shows the state nearest to time i / fps, over
+    the num_states states (control steps 0 .. num_states - 1, control_dt apart), so that the
+    video plays at `fps` frames per second in real time."""
+    last = (num_states - 1) * control_dt
+    count = int(np.floor(last * fps + 1e-9)) + 1
+    return np.minimum(np.rint(np.arange(count) / (fps * control_dt)).astype(int), num_states - 1)
 
 
 # ----------------------------------------------------------------------------- in the worker
@@ -146,30 +171,138 @@ def write_video(frames: np.ndarray, path: Path, fps: float) -> Path:
                 for f in frames:
                     w.append_data(f)
             return path
-        except Exception as err:  # any ffmpeg problem: fall back to GIF
+        except OSError:
+            raise
+        except Exception as err:  # any other ffmpeg problem: fall back to GIF
             print(f"evoloco: no MP4 ({type(err).__name__}: {err}); writing a GIF", file=sys.stderr)
             path.unlink(missing_ok=True)
             path = path.with_suffix(".gif")
-    imageio.mimsave(path, list(frames), duration=1000.0 / fps, loop=0)
+    # whole milliseconds: a float such as 30.000000000000004 is written as 20 ms
+    imageio.mimsave(path, list(frames), duration=round(1000.0 / fps), loop=0)
     return path
+
+
+def _die_with_parent(parent: int, folder: Path) -> None:
+    """When the caller dies (SIGKILL included), remove the temporary folder and end this worker
+    and its encoder (this process group): nothing writes a video after `render` is gone."""
+
+    def end(signum: int, frame: Any) -> None:
+        shutil.rmtree(folder, ignore_errors=True)
+        os.killpg(0, signal.SIGKILL)
+
+    signal.signal(signal.SIGTERM, end)
+    with contextlib.suppress(AttributeError, OSError):  # Linux only; elsewhere the caller's wait
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    if os.getppid() != parent:  # the caller died before the line above
+        end(signal.SIGTERM, None)
 
 
 def _worker(job_path: str) -> int:
     job = json.loads(Path(job_path).read_text())
+    _die_with_parent(job["parent"], Path(job_path).parent)
     spec = creature.QuadrupedSpec(
         **{k: tuple(v) if isinstance(v, list) else v for k, v in job["creature"].items()}
     )
     model = visual_model(spec)
     with np.load(job["gait"], allow_pickle=False) as z:
         qpos = z["qpos"]
-    stride = frame_stride(job["dt"], job["fps"])
-    frames = render_frames(model, qpos[::stride], job["width"], job["height"])
-    out = write_video(frames, Path(job["out"]), video_fps(job["dt"], job["fps"]))
+    steps = frame_steps(len(qpos), job["dt"], job["fps"])
+    frames = render_frames(model, qpos[steps], job["width"], job["height"])
+    try:
+        out = write_video(frames, Path(job["out"]), job["fps"])
+    except OSError as err:  # the disk: no other OpenGL backend would help
+        print(json.dumps({"errno": err.errno, "error": err.strerror or str(err)}))
+        return WRITE_FAILED
     print(json.dumps({"path": str(out), "frames": len(frames)}))
     return 0
 
 
 # ----------------------------------------------------------------------------- in the caller
+
+
+def probe_video(path: Path) -> tuple[int, float]:
+    """(frames, frames per second) of a written MP4 or GIF, read back by decoding it;
+    RenderError for a file that is not a whole video (an MP4 cut short: "moov atom not found")."""
+    path = Path(path)
+    try:
+        if path.suffix == ".gif":
+            from PIL import Image  # noqa: PLC0415 - Pillow comes with imageio
+
+            with Image.open(path) as im:
+                count, durations = 0, []
+                for i in range(im.n_frames):
+                    im.seek(i)
+                    durations.append(im.info.get("duration", 0))
+                    count += 1
+            fps = 1000.0 * count / sum(durations) if sum(durations) else 0.0
+            return count, fps
+        import imageio_ffmpeg  # noqa: PLC0415 - optional heavy dependency: only videos need it
+
+        reader = imageio_ffmpeg.read_frames(str(path))
+        meta = next(reader)
+        reader.close()
+        count, _ = imageio_ffmpeg.count_frames_and_secs(str(path))
+        return int(count), float(meta.get("fps", 0.0))
+    except Exception as err:  # any decoder problem: not a whole video
+        lines = [ln for ln in str(err).splitlines() if ln.strip()]
+        raise RenderError(
+            f"{path} is not a whole video ({lines[-1] if lines else type(err).__name__})"
+        ) from None
+
+
+def _write_failed(folder: Path, final: Path, detail: str) -> Exception:
+    """The error for a video the encoder could not write whole: ENOSPC where the disk is full
+    (the encoder's own words are a broken pipe or a cut file), else a RenderError."""
+    stat = os.statvfs(folder)
+    if stat.f_bavail * stat.f_frsize < 2**20:
+        return OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(final))
+    return RenderError(f"the video could not be written whole ({detail}); {final} is unchanged")
+
+
+def _check_video(path: Path, frames: int, fps: float, final: Path) -> None:
+    """Refuse (OSError ENOSPC for a full disk, else RenderError) a written video whose frames or
+    frame rate are not those rendered."""
+    try:
+        got, got_fps = probe_video(path)
+    except RenderError as err:
+        raise _write_failed(path.parent, final, str(err)) from None
+    if got != frames or abs(got_fps - fps) > 0.05 * fps:
+        raise RenderError(
+            f"the video written holds {got} frames at {got_fps:.2f} fps, not the {frames} at "
+            f"{fps:.2f} rendered; nothing was written to {final}"
+        )
+
+
+def _job_folder(out: Path) -> Path:
+    """A new temporary folder beside `out` (same disk: the video is renamed, not copied); an
+    OSError (read-only, full) names `out`'s folder."""
+    folder = out.parent / f".{out.name}.{secrets.token_hex(6)}.render"
+    try:
+        folder.mkdir()
+    except OSError as err:
+        raise OSError(err.errno, err.strerror, str(out.parent)) from None
+    return folder
+
+
+def _run_worker(job: Path, env: dict[str, str], timeout: float) -> tuple[int, str, str]:
+    """(exit code, stdout, stderr) of one render worker; on a timeout it and its encoder are
+    killed and the exit code is None."""
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "evoloco.render", "--worker", str(job)],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,  # its own process group: it and ffmpeg end together
+    )
+    try:
+        out, err = proc.communicate(timeout=timeout)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.killpg(proc.pid, signal.SIGKILL)
+        proc.communicate()
+        raise
+    return proc.returncode, out, err
 
 
 def render_gait(
@@ -184,53 +317,61 @@ def render_gait(
     backends: tuple[str, ...] | None = None,
     timeout: float = 600,
 ) -> Path:
-    """Render gait.npz's qpos to `out` in a child process per GL backend; return the file written.
+    """Render gait.npz's qpos to `out` in a child process per GL backend; return the file
+    written, after probing it (a .gif beside `out` where no H.264 encoder is available).
 
     Raises:
-      RenderError: every backend failed (the message names them and what to install).
+      RenderError: every backend failed (the message names them and what to install), or the
+        video written is not whole.
+      OSError: the video could not be written (a full or read-only disk), naming the file.
     """
     if backends is None:
-        requested = os.environ.get("EVOLOCO_MUJOCO_GL", os.environ.get("MUJOCO_GL", ""))
-        disabled = ("", "disable", "disabled", "off", "false", "0")
-        backends = (requested,) if requested.lower() not in disabled else BACKENDS
+        requested = config_mod.gl_backend()
+        backends = (requested,) if requested else BACKENDS
     out = Path(out)
     errors = []
-    with tempfile.TemporaryDirectory(prefix="evoloco-render-") as tmp:
-        job = Path(tmp) / "job.json"
-        job.write_text(
-            json.dumps(
-                {
-                    "creature": creature,
-                    "gait": str(Path(gait_path).resolve()),
-                    "out": str(out.resolve()),
-                    "dt": dt,
-                    "width": width,
-                    "height": height,
-                    "fps": fps,
-                }
-            )
-        )
+    folder = _job_folder(out)
+    try:
+        job = folder / "job.json"
+        rate = playback_fps(out.suffix, fps)
+        with np.load(gait_path, allow_pickle=False) as z:
+            frames = len(frame_steps(len(z["qpos"]), dt, rate))
+        spec = {
+            "creature": creature,
+            "gait": str(Path(gait_path).resolve()),
+            "out": str((folder / f"video{out.suffix}").resolve()),
+            "dt": dt,
+            "width": width,
+            "height": height,
+            "fps": rate,
+            "parent": os.getpid(),
+        }
+        job.write_text(json.dumps(spec))
         for backend in backends:
             env = dict(os.environ, MUJOCO_GL=backend, PYOPENGL_PLATFORM=backend)
             env.pop("EVOLOCO_MUJOCO_GL", None)
             if backend not in ("egl", "osmesa"):
                 env.pop("PYOPENGL_PLATFORM")
             try:
-                proc = subprocess.run(
-                    [sys.executable, "-m", "evoloco.render", "--worker", str(job)],
-                    env=env,
-                    capture_output=True,
-                    text=True,
-                    timeout=timeout,
-                )
+                code, stdout, stderr = _run_worker(job, env, timeout)
             except subprocess.TimeoutExpired:
                 errors.append(f"{backend}: timed out after {timeout:.0f} s")
                 continue
-            if proc.returncode == 0:
-                lines = [ln for ln in proc.stdout.strip().splitlines() if ln.startswith("{")]
-                return Path(json.loads(lines[-1])["path"])
-            tail = [ln for ln in proc.stderr.strip().splitlines() if ln.strip()]
-            errors.append(f"{backend}: {tail[-1] if tail else f'exit code {proc.returncode}'}")
+            said = [json.loads(ln) for ln in stdout.splitlines() if ln.startswith("{")]
+            if code == WRITE_FAILED and said:
+                if said[-1]["errno"] in (errno.EROFS, errno.EACCES, errno.EPERM, errno.EDQUOT):
+                    raise OSError(said[-1]["errno"], said[-1]["error"], str(out))
+                raise _write_failed(folder, out, said[-1]["error"])
+            if code == 0 and said:
+                written = Path(said[-1]["path"])
+                final = out.with_suffix(written.suffix)
+                _check_video(written, frames, playback_fps(written.suffix, fps), final)
+                os.replace(written, final)
+                return final
+            tail = [ln for ln in stderr.strip().splitlines() if ln.strip()]
+            errors.append(f"{backend}: {tail[-1] if tail else f'exit code {code}'}")
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
     raise RenderError(
         "offscreen rendering failed with every OpenGL backend tried ("
         + "; ".join(errors)
@@ -253,8 +394,34 @@ def video_settings(
         message = str(err)
         for key, flag in FLAGS.items():
             message = message.replace(f"run.{key}", flag)
-        raise RenderError(message) from None
+        raise config_mod.ConfigError(message) from None
     return r.video_width, r.video_height, r.fps
+
+
+def output_path(out: str | Path | None, fmt: str | None) -> tuple[Path | None, str]:
+    """(--output as a path or None, the format): the format is --format, else --output's suffix,
+    else mp4. ConfigError (a bad command line) for a folder, a missing folder, a suffix evoloco
+    does not write, or one that disagrees with --format."""
+    if out is None:
+        return None, fmt or "mp4"
+    out = Path(out).expanduser()
+    if out.is_dir():
+        raise config_mod.ConfigError(
+            f"--output {out} is a folder: give a file name, e.g. {out / 'best_gait.mp4'}"
+        )
+    if not out.parent.is_dir():
+        raise config_mod.ConfigError(f"--output {out}: folder {out.parent} does not exist")
+    suffix = out.suffix.lower().lstrip(".")
+    if suffix not in FORMATS:
+        raise config_mod.ConfigError(
+            f"--output {out}: evoloco writes .mp4 or .gif videos, not {out.suffix or 'no suffix'}"
+        )
+    if fmt is not None and fmt != suffix:
+        raise config_mod.ConfigError(
+            f"--output {out} is .{suffix} but --format is {fmt}: name it "
+            f"{out.with_suffix('.' + fmt).name}, or drop --format"
+        )
+    return out, suffix
 
 
 def render_run(
@@ -268,14 +435,18 @@ def render_run(
     width: int | None = None,
     height: int | None = None,
     fps: int | None = None,
-    fmt: str = "mp4",
+    fmt: str | None = None,
 ) -> Path:
-    """Video of the best gait of a run (or of the best matching algorithm/architecture/seed)."""
+    """Video of the best gait of a run (or of the best matching algorithm/architecture/seed).
+
+    Raises:
+      ConfigError: a bad --output, --format, --width, --height or --fps (before anything runs).
+      RenderError, OSError: see render_gait.
+    """
+    out, fmt = output_path(out, fmt)
     res = rundir.load_results(run_dir, config)
     run_dir = res.run_dir
     width, height, fps = video_settings(res.config, width, height, fps)
-    if out is not None and not Path(out).parent.is_dir():
-        raise RenderError(f"--output {out}: folder {Path(out).parent} does not exist")
     default = algorithm is None and architecture is None and seed is None
     if default and (run_dir / rundir.GAIT).is_file():
         gait_path = run_dir / rundir.GAIT
@@ -291,7 +462,7 @@ def render_run(
         gait_name = rundir.GAIT if default else f"{name}.npz"
         gait_path = report.write_gait(res, index, name=gait_name)
     gait = rundir.load_gait(gait_path)
-    out = Path(out) if out else run_dir / f"{name}.{fmt}"
+    out = out or run_dir / f"{name}.{fmt}"
     creature = {
         k: list(v) if isinstance(v, tuple) else v
         for k, v in dataclasses.asdict(res.config.creature).items()

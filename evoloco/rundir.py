@@ -3,6 +3,9 @@
 Layout of a run directory (runs/<run.name or a timestamp>/):
 
     config.yaml         the resolved config (every value, defaults included)
+    setup.json          the experiment the run was made for (config_mod.experiment_hash and its
+                        values), written with config.yaml: `verify_setup` compares config.yaml
+                        with it (and with the checkpoint's) wherever a run is read
     versions.json       python, jax, jaxlib, mujoco, mujoco-mjx, numpy, the device, evoloco's commit
     checkpoint.npz      study state + history so far + best genomes (every run.checkpoint_every
                         generations, on Ctrl-C or SIGTERM, on run.stop_after, and at the end); a
@@ -62,6 +65,7 @@ from evoloco import config as config_mod
 from evoloco.config import Config
 
 CONFIG = "config.yaml"
+SETUP = "setup.json"
 VERSIONS = "versions.json"
 CHECKPOINT = "checkpoint.npz"
 HISTORY = "history.npz"
@@ -73,6 +77,8 @@ GAIT = "gait.npz"
 PLOTS = "plots"
 SWEEP = "sweep.json"
 METRICS = "metrics.jsonl"
+# the versions.json entries that are version strings (runner.versions writes them)
+VERSIONED = ("evoloco", "jax", "jaxlib", "mujoco", "mujoco-mjx", "warp-lang", "numpy", "scipy")
 CHECKPOINT_FORMAT = 2  # 2: the default repair of self-adapted rates is no longer "clip"
 
 
@@ -192,9 +198,14 @@ def to_json(obj: Any) -> str:
 # ----------------------------------------------------------------------------- the directory
 
 
+def out_dir(config: Config) -> Path:
+    """run.out_dir as a path, with a leading ~ read as the home folder (as a shell would)."""
+    return Path(config.run.out_dir).expanduser()
+
+
 def new_run_dir(config: Config) -> Path:
     """runs/<name>, refused if it exists; or runs/<timestamp>[-k] for an unnamed run."""
-    parent = Path(config.run.out_dir)
+    parent = out_dir(config)
     if config.run.name:
         path = parent / config.run.name
         if path.exists():
@@ -214,11 +225,22 @@ def new_run_dir(config: Config) -> Path:
 def check_writable(path: Path) -> None:
     """Refuse (OSError naming the folder) a run directory that could not be made or written at
     `path`: its nearest existing folder is not a folder or not writable (a read-only mount,
-    /proc), or a name is too long. Leaves nothing, so that a bad --out-dir or a read-only run is
-    found before compiling."""
-    path = Path(path).absolute()
+    /proc), a name on the way is a dangling symbolic link or a loop of them, or a name is too
+    long. Leaves nothing, so that a bad --out-dir or a read-only run is found before compiling."""
+    path = Path(path).expanduser().absolute()
     folder = path
-    while not folder.exists() and folder != folder.parent:
+    while True:
+        try:
+            os.stat(folder)
+            break
+        except FileNotFoundError:
+            if os.path.islink(folder):
+                why = f"a symbolic link to {os.readlink(folder)}, which does not exist"
+                raise OSError(errno.ENOENT, why, str(folder)) from None
+        except OSError as err:  # ELOOP: a loop of links; ENOTDIR: a file on the way; EACCES
+            raise OSError(err.errno, err.strerror, str(folder)) from None
+        if folder == folder.parent:
+            break
         folder = folder.parent
     if not folder.is_dir():
         raise OSError(errno.ENOTDIR, os.strerror(errno.ENOTDIR), str(folder))
@@ -251,7 +273,7 @@ def create(config: Config, versions: dict[str, Any], path: Path | None = None) -
                     f"run directory {target} already exists; choose another run.name, remove "
                     f"it, or continue it with --resume {target}"
                 ) from None
-    write_text(target / CONFIG, config_mod.to_yaml(config))
+    save_config(target, config)
     write_text(target / VERSIONS, to_json(versions))
     return target
 
@@ -275,9 +297,10 @@ def create_sweep(parent: Path, points: list[tuple[str, Config]], versions: dict[
 
 
 @contextlib.contextmanager
-def lock(run_dir: Path, wait: bool = False) -> Iterator[None]:
-    """Hold the run directory for one writer: a second `lock` (any process) is refused at once,
-    or with wait=True waits for the first to be released (a report after a run).
+def lock(run_dir: Path, wait: bool = False, doing: str = "resuming it") -> Iterator[None]:
+    """Hold the run directory for one writer: a second `lock` (any process) is refused at once
+    (RunDirError: wait for it before `doing`), or with wait=True waits for the first to be
+    released (a report after a run).
 
     The lock is an flock on the directory itself (no file is made), released when the holder
     exits, however it exits.
@@ -294,7 +317,7 @@ def lock(run_dir: Path, wait: bool = False) -> Iterator[None]:
         if not held and not wait:
             raise RunDirError(
                 f"run directory {run_dir} is in use by another evoloco process; wait for it to "
-                "finish (or stop it) before resuming it"
+                f"finish (or stop it) before {doing}"
             )
         if not held:
             log(f"waiting for another evoloco process to finish with {run_dir}")
@@ -302,6 +325,30 @@ def lock(run_dir: Path, wait: bool = False) -> Iterator[None]:
         yield
     finally:
         os.close(fd)
+
+
+@contextlib.contextmanager
+def reading(run_dir: Path, doing: str) -> Iterator[None]:
+    """Hold a run directory while a report or video is made of it (`lock`): refused while a run
+    (or another report) holds it, so that none is made of a run half-way through a chunk."""
+    run_dir = Path(run_dir)
+    _must_be_dir(run_dir)
+    with lock(run_dir, doing=doing):
+        yield
+
+
+MADE = (CONFIG, SETUP, VERSIONS)  # what `create` writes
+
+
+def discard_new(run_dir: Path) -> None:
+    """Remove a run directory `create` made, where it holds nothing else yet (a run that failed
+    before its first checkpoint): no half-made directory is left."""
+    run_dir = Path(run_dir)
+    with contextlib.suppress(OSError):
+        if {p.name for p in run_dir.iterdir()} <= set(MADE):
+            for name in MADE:
+                (run_dir / name).unlink(missing_ok=True)
+            run_dir.rmdir()
 
 
 def _must_be_dir(run_dir: Path) -> None:
@@ -337,19 +384,48 @@ def load_run_config(run_dir: Path, overrides: list[str] = ()) -> Config:
             f"evolution.generations = {config.evolution.generations}: a resumed run can only be "
             f"extended ({run_dir} has evolution.generations = {own})"
         )
+    verify_setup(run_dir, config)
     return config
 
 
 def load_versions(run_dir: Path) -> dict[str, Any]:
-    """The run's versions.json ({} where it is missing or unreadable: nothing to check)."""
+    """The run's versions.json: {distribution: version string or null, ...}; RunDirError where it
+    is missing, unreadable or not such a record (a resume could not check the physics versions
+    it guards)."""
+    path = Path(run_dir) / VERSIONS
+    why = None
     try:
-        recorded = json.loads((Path(run_dir) / VERSIONS).read_text())
-    except (OSError, ValueError):
-        return {}
-    return recorded if isinstance(recorded, dict) else {}
+        recorded = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        why = "it is missing"
+    except (OSError, UnicodeDecodeError, ValueError) as err:
+        why = f"it is unreadable or corrupt ({type(err).__name__}: {err})"
+    else:
+        if not isinstance(recorded, dict):
+            why = f"it holds {type(recorded).__name__}, not a record of versions"
+        else:
+            bad = [
+                k
+                for k, v in recorded.items()
+                if k in VERSIONED and not isinstance(v, (str, type(None)))
+            ]
+            if bad:
+                why = f"its {bad[0]} is {_short(recorded[bad[0]])}, not a version string"
+    if why:
+        raise RunDirError(
+            f"{path}: {why}; it records the library versions the run's physics was made with, "
+            "which a resume checks: restore it from a copy of the run, or start a new run"
+        )
+    return recorded
 
 
 def save_config(run_dir: Path, config: Config) -> None:
+    """setup.json (the experiment, which a resume never changes), then config.yaml."""
+    setup = {
+        "experiment_hash": config_mod.experiment_hash(config),
+        "experiment": _experiment(config),
+    }
+    write_text(Path(run_dir) / SETUP, json.dumps(setup, indent=1, sort_keys=True) + "\n")
     write_text(Path(run_dir) / CONFIG, config_mod.to_yaml(config))
 
 
@@ -398,39 +474,83 @@ def _flat(d: Any, prefix: str = "") -> dict[str, Any]:
     return {k: v for key, x in d.items() for k, v in _flat(x, f"{prefix}{key}.").items()}
 
 
-def check_config_unchanged(run_dir: Path, config: Config) -> None:
-    """Refuse (RunDirError) a run directory whose config.yaml gives another experiment than its
-    checkpoint was written for (an edit after the run): a report or video of it would show the
-    edited experiment, not the run's. Nothing to compare without a readable checkpoint."""
-    path = Path(run_dir) / CHECKPOINT
+def _checkpoint_meta(path: Path) -> dict[str, Any] | None:
+    """The metadata of the checkpoint at `path`; None where there is none readable (a corrupt one
+    is refused by whatever reads it: load_checkpoint, load_results)."""
     try:
         with np.load(path, allow_pickle=False) as z:
             meta = json.loads(str(z["meta"]))
-        stored = meta["experiment_hash"]
-    except Exception:  # no readable checkpoint, or one older than experiment_hash
-        return
-    given = config_mod.experiment_hash(config)
-    if stored == given:
-        return
-    was, now = _flat(meta.get("config") or {}), _flat(_experiment(config))
-    changed = [k for k in sorted(set(was) | set(now)) if was.get(k) != now.get(k)]
-    what = (
-        f": {changed[0]} is {now.get(changed[0])!r} there, {was.get(changed[0])!r} in the run"
-        if was and changed
-        else ""
-    )
-    raise RunDirError(
-        f"{Path(run_dir) / CONFIG} was changed after the run (experiment hash {given[:12]}, its "
-        f"checkpoint's {stored[:12]}{what}); restore the run's config.yaml to report or render it"
-    )
+    except Exception:  # no readable checkpoint, whatever the reason
+        return None
+    return meta if isinstance(meta, dict) else None
+
+
+def recorded_setups(run_dir: Path) -> list[tuple[str, str, str, dict[str, Any]]]:
+    """What a run records of its experiment: (file, kind, hash, values) from setup.json and from
+    the checkpoint, where they exist; kind is "experiment" (config_mod.experiment_hash) or, for a
+    checkpoint older than it, "config" (config_mod.config_hash). [] for a run directory older
+    than both (nothing to compare). RunDirError for a setup.json that is not one."""
+    run_dir = Path(run_dir)
+    out: list[tuple[str, str, str, dict[str, Any]]] = []
+    path = run_dir / SETUP
+    if path.exists() or path.is_symlink():
+        try:
+            setup = json.loads(path.read_text(encoding="utf-8"))
+            digest, values = setup["experiment_hash"], setup.get("experiment") or {}
+            if not (isinstance(digest, str) and isinstance(values, dict)):
+                raise TypeError("experiment_hash must be a string, experiment a mapping")
+        except (OSError, UnicodeDecodeError, ValueError, KeyError, TypeError) as err:
+            raise RunDirError(
+                f"{path} is unreadable or corrupt ({type(err).__name__}: {err}); it records the "
+                "experiment the run was made for: restore it from a copy of the run, or remove "
+                f"it to check {CONFIG} against the checkpoint alone"
+            ) from None
+        out.append((SETUP, "experiment", digest, values))
+    meta = _checkpoint_meta(run_dir / CHECKPOINT)
+    if meta is not None and isinstance(meta.get("experiment_hash"), str):
+        out.append((CHECKPOINT, "experiment", meta["experiment_hash"], meta.get("config") or {}))
+    elif meta is not None and isinstance(meta.get("config_hash"), str):
+        out.append((CHECKPOINT, "config", meta["config_hash"], {}))
+    return out
+
+
+def verify_setup(run_dir: Path, config: Config) -> None:
+    """Refuse (RunDirError) a run whose config.yaml (`config`, as loaded from it) gives another
+    experiment than the run recorded (setup.json, and its checkpoint where there is one): an edit
+    after the run started, which a report, video, reproduction or resume would otherwise show or
+    continue as if it were the run's. Only run.* settings and evolution.generations (an extended
+    run) may differ. Used by load_run_config, so by report, render and resume."""
+    for where, kind, stored, values in recorded_setups(run_dir):
+        given = (config_mod.experiment_hash if kind == "experiment" else config_mod.config_hash)(
+            config
+        )
+        if stored == given:
+            continue
+        was, now = _flat(values), _flat(_experiment(config))
+        changed = [k for k in sorted(set(was) | set(now)) if was.get(k) != now.get(k)]
+        what = (
+            f": {changed[0]} is {_short(now.get(changed[0]))} there, "
+            f"{_short(was.get(changed[0]))} in the run"
+            if was and changed
+            else ""
+        )
+        raise RunDirError(
+            f"{Path(run_dir) / CONFIG} was changed after the run ({kind} hash {given[:12]}, its "
+            f"{where}'s {stored[:12]}{what}); restore the run's {CONFIG} (only run.* settings "
+            "may change after a run starts)"
+        )
+
+
+def _short(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
 
 
 def checkpoint_generation(path: Path) -> int:
     """Generation of the checkpoint at `path`, 0 if there is none readable."""
     try:
-        with np.load(path, allow_pickle=False) as z:
-            return int(json.loads(str(z["meta"]))["generation"])
-    except Exception:  # no readable checkpoint, whatever the reason
+        return int((_checkpoint_meta(path) or {})["generation"])
+    except (KeyError, TypeError, ValueError):
         return 0
 
 
@@ -599,8 +719,7 @@ def load_results(run_dir: str | Path, config: Config | None = None) -> RunResult
     if not hist_path.is_file() and not (run_dir / CHECKPOINT).is_file():
         raise RunDirError(f"{run_dir} has no {HISTORY} (not a finished run) and no {CHECKPOINT}")
     if config is None:
-        config = load_run_config(run_dir)
-        check_config_unchanged(run_dir, config)
+        config = load_run_config(run_dir)  # verify_setup: an edited config.yaml is refused
     if not hist_path.is_file():
         return _load_partial(run_dir, config)
     try:
@@ -662,7 +781,9 @@ def load_gait(path: Path) -> dict[str, np.ndarray]:
 
 def sweep_points(parent: Path) -> list[str]:
     """Labels of a sweep's points (their run directories under `parent`); RunDirError for a
-    sweep.json that is not {"points": [label, ...]}."""
+    sweep.json that is not {"points": [label, ...]}, or a label that is not a folder of the sweep
+    (a path such as ../x or /x, or a link out of it): what a run reads from its own files
+    stays inside it."""
     path = Path(parent) / SWEEP
     try:
         points = json.loads(path.read_text(encoding="utf-8"))["points"]
@@ -673,6 +794,16 @@ def sweep_points(parent: Path) -> list[str]:
         ) from None
     if not (isinstance(points, list) and points and all(isinstance(p, str) for p in points)):
         raise RunDirError(f"{path} is corrupt: its points must be a non-empty list of labels")
+    inside = Path(parent).resolve()
+    for label in points:
+        plain = label not in ("", ".", "..") and "/" not in label and "\0" not in label
+        if not plain or (inside / label).resolve().parent != inside:
+            raise RunDirError(
+                f"{path} is corrupt: its point {_short(label)} is not a folder inside the sweep "
+                "(a label is a plain folder name, no '/', '..' or link out); restore sweep.json"
+            )
+    if len(set(points)) != len(points):
+        raise RunDirError(f"{path} is corrupt: it names a point twice")
     return points
 
 

@@ -22,6 +22,7 @@ import functools
 import importlib.metadata
 import os
 import platform
+import resource
 import signal
 import subprocess
 import sys
@@ -92,7 +93,7 @@ def signal_name(signum: int) -> str:
 def versions() -> dict[str, Any]:
     """Versions of everything that determines the numbers, and the device."""
     out: dict[str, Any] = {"python": platform.python_version(), "platform": platform.platform()}
-    for dist in ("evoloco", "jax", "jaxlib", "mujoco", "mujoco-mjx", "warp-lang", "numpy", "scipy"):
+    for dist in rundir.VERSIONED:
         try:
             out[dist] = importlib.metadata.version(dist)
         except importlib.metadata.PackageNotFoundError:
@@ -143,12 +144,34 @@ def check_physics_versions(recorded: dict[str, Any], impl: str) -> list[str]:
 
 
 def _gib(n: float) -> str:
-    return f"{n / 2**30:.1f} GiB" if n >= 2**28 else f"{n / 2**20:.1f} MiB"
+    """Bytes in words: GiB, MiB, KiB or bytes, whichever shows them best."""
+    for unit, size in (("GiB", 2**30), ("MiB", 2**20), ("KiB", 2**10)):
+        if n >= size / 4:
+            return f"{n / size:.1f} {unit}"
+    return f"{int(n)} bytes"
+
+
+def _address_space_left() -> int | None:
+    """Bytes this process may still map under its address-space limit (ulimit -v, RLIMIT_AS):
+    the limit less its size now (VmSize); None without a limit or where it is unknown."""
+    soft, _ = resource.getrlimit(resource.RLIMIT_AS)
+    if soft == resource.RLIM_INFINITY:
+        return None
+    try:
+        with open("/proc/self/status") as f:
+            size = next(int(ln.split()[1]) * 1024 for ln in f if ln.startswith("VmSize:"))
+    except (OSError, StopIteration, ValueError):
+        return None
+    return max(0, soft - size)
 
 
 def _host_available() -> int | None:
-    """MemAvailable, capped by the cgroup v2 limit (containers), in bytes; None if unknown."""
+    """MemAvailable, capped by the cgroup v2 limit (containers) and by the address space this
+    process may still map (ulimit -v), in bytes; None if unknown."""
     found = []
+    left = _address_space_left()
+    if left is not None:
+        found.append(left)
     try:
         with open("/proc/meminfo") as f:
             for line in f:
@@ -211,6 +234,9 @@ def genome_bytes(config: Config) -> int:
     return 2 * len(s.algorithms) * len(s.architectures) * len(s.seeds) * e.population * per_genome
 
 
+THESIS_HIDDEN = 15  # H of the thesis (and the default)
+
+
 def check_memory(
     compiled: dict[str, Any], config: Config, max_batch: int | None, before: bool = False
 ) -> None:
@@ -226,16 +252,24 @@ def check_memory(
         return
     e, s = config.evolution, config.study
     experiments = len(s.algorithms) * len(s.architectures) * len(s.seeds)
+    one = genome_bytes(config) // (2 * experiments * e.population)
+    if before and 2 * one > free and e.num_hidden > THESIS_HIDDEN:  # the hidden units, not how many
+        raise RunError(
+            f"this study needs {_gib(most)} of memory ({name}) but {_gib(free)} is {source}: "
+            f"one genome with evolution.num_hidden = {e.num_hidden} hidden units takes "
+            f"{_gib(one)}; use fewer hidden units (the thesis uses 15)"
+        )
     batch = "all at once" if max_batch is None else f"{max_batch} at once"
     fewer = (
         "simulate fewer creatures in all"
         if before
         else f"simulate fewer creatures at once (run.max_batch, now {batch}) or fewer in all"
     )
+    limit = "; or raise EVOLOCO_MEMORY_LIMIT" if "EVOLOCO_MEMORY_LIMIT" in source else ""
     raise RunError(
         f"this study needs {_gib(most)} of memory ({name}) but {_gib(free)} is {source}: "
         f"{fewer} (evolution.population {e.population} x {experiments} experiments: fewer "
-        "seeds, architectures or algorithms)"
+        f"seeds, architectures or algorithms){limit}"
     )
 
 
@@ -481,7 +515,12 @@ def _run(
             log(f"run directory {run_dir}")
         if state is None:
             log("evaluating generation 0")
-            state = compiled["generation 0"]()
+            try:
+                state = compiled["generation 0"]()
+            except Exception:  # out of device memory, ...: no half-made run directory is left
+                if not resume:
+                    rundir.discard_new(run_dir)
+                raise
         elif start >= total:
             log(f"{run_dir} has all {start} generations; writing its results")
         return _chunks(config, run_dir, study, compiled, state, history, plan, stop, own_signals)
