@@ -71,7 +71,7 @@ OS_FIXES = {
     errno.EPERM: "make it writable or {elsewhere}",
     errno.ENOTDIR: "a file stands where a folder must be: {elsewhere}",
     errno.EEXIST: "a file stands where a folder must be: {elsewhere}",
-    errno.ENOENT: "make that folder, or {elsewhere}",
+    errno.ENOENT: "{elsewhere}",
     errno.ELOOP: "symbolic links there point at each other: {elsewhere}",
     errno.ENAMETOOLONG: "choose a shorter --name or --out-dir",
     errno.ENOTEMPTY: "it exists already: choose another --name",

@@ -630,7 +630,10 @@ class _UniqueKeyLoader(yaml.SafeLoader):
         text = self.construct_scalar(node).replace("_", "")
         sign, digits = (-1, text[1:]) if text[:1] == "-" else (1, text.lstrip("+"))
         base = {"0o": 8, "0x": 16}.get(digits[:2].lower(), 10)
-        return sign * int(digits[2:] if base != 10 else digits, base)
+        try:
+            return sign * int(digits[2:] if base != 10 else digits, base)
+        except ValueError:  # Python's bound on the digits of an integer read from text
+            raise _too_big(f"an integer of {len(digits)} digits", node.start_mark) from None
 
 
 def _check_expanded(root: Any) -> None:

@@ -22,14 +22,12 @@ folder beside the output (`.NAME.<random>.render/`), the caller probes it (frame
 duration) and only then renames it into place, so that a full or read-only disk never leaves a
 missing or unplayable file announced, and no good video is replaced by a bad one. The worker dies
 with its caller (Linux: PR_SET_PDEATHSIG) and then removes the temporary folder and its encoder, so
-a killed `render` leaves no worker behind that writes a video later.
+a killed `render` leaves no worker behind that writes a video later (evoloco.render_worker).
 """
 
 from __future__ import annotations
 
-import argparse
 import contextlib
-import ctypes
 import dataclasses
 import errno
 import json
@@ -182,24 +180,10 @@ def write_video(frames: np.ndarray, path: Path, fps: float) -> Path:
     return path
 
 
-def _die_with_parent(parent: int, folder: Path) -> None:
-    """When the caller dies (SIGKILL included), remove the temporary folder and end this worker
-    and its encoder (this process group): nothing writes a video after `render` is gone."""
-
-    def end(signum: int, frame: Any) -> None:
-        shutil.rmtree(folder, ignore_errors=True)
-        os.killpg(0, signal.SIGKILL)
-
-    signal.signal(signal.SIGTERM, end)
-    with contextlib.suppress(AttributeError, OSError):  # Linux only; elsewhere the caller's wait
-        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
-    if os.getppid() != parent:  # the caller died before the line above
-        end(signal.SIGTERM, None)
-
-
-def _worker(job_path: str) -> int:
+def worker(job_path: Path) -> int:
+    """Render a job (render_gait writes it) in this process (evoloco.render_worker runs it):
+    prints the video's path as a JSON line; exit code WRITE_FAILED where it could not be written."""
     job = json.loads(Path(job_path).read_text())
-    _die_with_parent(job["parent"], Path(job_path).parent)
     spec = creature.QuadrupedSpec(
         **{k: tuple(v) if isinstance(v, list) else v for k, v in job["creature"].items()}
     )
@@ -288,7 +272,7 @@ def _run_worker(job: Path, env: dict[str, str], timeout: float) -> tuple[int, st
     """(exit code, stdout, stderr) of one render worker; on a timeout it and its encoder are
     killed and the exit code is None."""
     proc = subprocess.Popen(
-        [sys.executable, "-m", "evoloco.render", "--worker", str(job)],
+        [sys.executable, "-m", "evoloco.render_worker", str(job)],
         env=env,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
@@ -470,14 +454,3 @@ def render_run(
     return render_gait(
         gait_path, creature, out, dt=float(gait["dt"]), width=width, height=height, fps=fps
     )
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description="internal: evoloco's render worker")
-    parser.add_argument("--worker", required=True, help="job file (JSON)")
-    args = parser.parse_args(argv)
-    return _worker(args.worker)
-
-
-if __name__ == "__main__":
-    sys.exit(main())

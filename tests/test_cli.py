@@ -271,6 +271,14 @@ def test_gait_replay_reaches_the_recorded_distance(reference):
     assert float(g["dt"]) == pytest.approx(0.005 * 4)  # creature timestep x substeps defaults
 
 
+def NO_GL(env):  # noqa: N802 - a constant's role
+    """An environment without a usable OpenGL: GLFW with no display (an unknown MUJOCO_GL is
+    refused before anything runs)."""
+    e = dict(env, MUJOCO_GL="glfw")
+    e.pop("DISPLAY", None)
+    return e
+
+
 def _mp4_frames(path):
     import imageio.v2 as imageio
 
@@ -286,9 +294,9 @@ def test_video_of_the_best_gait(reference):
             pytest.skip("no offscreen OpenGL on this machine: " + proc.stderr[-300:])
         pytest.fail(proc.stderr)
     meta, frames = _mp4_frames(video)
-    stride = round(1 / (0.02 * 30))  # control dt 0.02 s, run.fps 30: every 2nd step, 25 fps
-    assert frames.shape == (len(range(0, 21, stride)), 480, 640, 3)
-    assert meta["fps"] == pytest.approx(1 / (0.02 * stride))
+    # control dt 0.02 s over 20 steps (0.4 s), run.fps 30: frames at 0, 1/30, ... 12/30 s
+    assert frames.shape == (13, 480, 640, 3)
+    assert meta["fps"] == pytest.approx(30)
     for f in (frames[0], frames[-1]):  # the blue torso (0.3, 0.45, 0.7) is in view
         bluish = f[..., 2].astype(int) - f[..., 0] > 60
         assert bluish.sum() > 500
@@ -307,7 +315,8 @@ def test_render_command(reference, env, work):
     import imageio.v2 as imageio
 
     frames = imageio.mimread(out)
-    assert len(frames) == 11 and np.asarray(frames[0]).shape[:2] == (128, 160)
+    # a GIF's delays are whole hundredths: 30 fps asked plays at 100/3 fps, 0.4 s -> 14 frames
+    assert len(frames) == 14 and np.asarray(frames[0]).shape[:2] == (128, 160)
     named = list(run.glob("gait_*_NNType3_*.npz"))
     assert len(named) == 1 and str(load_npz(named[0])["architecture"]) == "NNType3"
     bad = evoloco(["render", run, "--arch", "NNType2"], env, work, timeout=300)
@@ -317,7 +326,7 @@ def test_render_command(reference, env, work):
 def test_render_without_opengl_fails_clearly(reference, env, work):
     run, _ = reference
     before = tree_digest(run)
-    proc = evoloco(["render", run], dict(env, MUJOCO_GL="no_such_backend"), work, timeout=300)
+    proc = evoloco(["render", run], NO_GL(env), work, timeout=300)
     assert proc.returncode == 1 and "Traceback" not in proc.stderr
     assert "offscreen rendering failed" in proc.stderr and "apt-get install" in proc.stderr
     assert tree_digest(run) == before
@@ -486,7 +495,7 @@ def test_ctrl_c_writes_a_checkpoint_and_resume_completes(reference, env, work):
     gen = load_npz(run / "checkpoint.npz")["history/generation"]
     assert 2 <= len(gen) < GENERATIONS and not (run / "history.npz").exists()
     # resume, now with a video but no usable OpenGL: the run completes and warns
-    no_gl = dict(env, MUJOCO_GL="no_such_backend")
+    no_gl = NO_GL(env)
     proc = ok(evoloco(["evolve", "--resume", run, "--set", "run.video=true"], no_gl, work))
     assert "warning: no video" in proc.stderr and "apt-get install" in proc.stderr
     assert f"`evoloco render {run}` makes it later" in proc.stderr

@@ -245,10 +245,17 @@ def test_report_of_an_unfinished_run(tmp_path):
         rundir.load_results(tmp_path)
 
 
-def test_frame_stride_plays_in_real_time():
-    assert render.frame_stride(0.02, 30) == 2 and render.video_fps(0.02, 30) == pytest.approx(25)
-    assert render.frame_stride(0.01, 30) == 3
-    assert render.frame_stride(0.1, 30) == 1 and render.video_fps(0.1, 30) == pytest.approx(10)
+@pytest.mark.parametrize(
+    ("states", "dt", "fps"),
+    [(21, 0.02, 30), (501, 0.02, 30), (11, 0.1, 30), (101, 0.01, 25), (2, 0.5, 7)],
+)
+def test_frames_play_at_the_rate_asked_in_real_time(states, dt, fps):
+    # frame i shows the control step nearest to time i / fps, over the whole gait (issue 41:
+    # the video played at 25 fps where 30 were asked)
+    times = np.arange(states) * dt
+    want = [int(np.argmin(np.abs(times - i / fps))) for i in range(int(times[-1] * fps + 1e-9) + 1)]
+    np.testing.assert_array_equal(render.frame_steps(states, dt, fps), want)
+    assert render.playback_fps(".mp4", 30) == 30 and render.playback_fps(".gif", 30) == 100 / 3
 
 
 def _frames(T=12, H=96, W=128):
