@@ -13,6 +13,7 @@ import pytest
 import yaml
 
 from evoloco import config as cfg
+from evoloco import yamlio
 from evoloco.algorithms import ALGORITHMS
 from evoloco.config import ConfigError, load_config, load_sweep
 from evoloco.creature import QuadrupedSpec
@@ -583,7 +584,7 @@ def test_yaml_1_2_floats_are_numbers_and_round_trip():
     with pytest.raises(ConfigError, match="run.name: expected null or a string, got 0.0002"):
         load_config("quick", ["run.name=2e-4"])  # unquoted, a number
     named = load_config("quick", ['run.name="2e-4"'])
-    assert cfg.from_dict(yaml.load(cfg.to_yaml(named), cfg._UniqueKeyLoader)) == named
+    assert cfg.from_dict(yaml.load(cfg.to_yaml(named), yamlio.Loader)) == named
 
 
 def test_a_null_section_takes_its_base_values(tmp_path):

@@ -134,6 +134,20 @@ def _setup(tmp_path: Path, finished) -> dict[str, str]:
     sweep.mkdir()
     shutil.copytree(stopped, sweep / "population=8")
     (sweep / "sweep.json").write_text('{"points": ["population=8"')
+    # issue 41
+    no_ckpt = copy_run(finished, tmp_path, "edited_no_ckpt")
+    (no_ckpt / "checkpoint.npz").unlink()
+    (no_ckpt / "config.yaml").write_text(text.replace("NNType0", "NNType3"))
+    bad_versions = tmp_path / "bad_versions"
+    shutil.copytree(stopped, bad_versions)
+    (bad_versions / "versions.json").write_text("{garbage")
+    no_versions = tmp_path / "no_versions"
+    shutil.copytree(stopped, no_versions)
+    (no_versions / "versions.json").unlink()
+    outside = tmp_path / "outside_sweep"
+    outside.mkdir()
+    shutil.copytree(stopped, outside / "p")
+    (outside / "sweep.json").write_text('{"points": ["p", "../outside"]}')
     return {
         "AFILE": "afile",
         "TINY": "tiny.yaml",
@@ -146,6 +160,10 @@ def _setup(tmp_path: Path, finished) -> dict[str, str]:
         "BAD_CONFIG": str(bad_config),
         "SWEEP": str(sweep),
         "LONG": "y" * 300,
+        "EDITED_NO_CKPT": str(no_ckpt),
+        "BAD_VERSIONS": str(bad_versions),
+        "NO_VERSIONS": str(no_versions),
+        "OUTSIDE": str(outside),
     }
 
 
@@ -193,19 +211,37 @@ REFUSED = [
      ["refusing checkpoint", "not an .npz"]),
     ("10d report of a random checkpoint", ["report", "RANDOM_CKPT"], {}, 1,
      ["checkpoint cannot be read", "not an .npz"]),
-    ("11a render --width -16", ["render", "RUN", "--width", "-16"], {}, 1,
+    ("11a render --width -16", ["render", "RUN", "--width", "-16"], {}, 2,
      ["--width must be", "got -16"]),
-    ("11b render --output in a missing folder", ["render", "RUN", "--output", "no/x.mp4"], {}, 1,
+    ("11b render --output in a missing folder", ["render", "RUN", "--output", "no/x.mp4"], {}, 2,
      ["--output no/x.mp4", "does not exist"]),
-    ("11c render --width 0", ["render", "RUN", "--width", "0"], {}, 1, ["--width", "got 0"]),
-    ("11d render --fps 0", ["render", "RUN", "--fps", "0"], {}, 1, ["--fps", "got 0"]),
-    ("11e render --fps -5", ["render", "RUN", "--fps", "-5"], {}, 1, ["--fps", "got -5"]),
-    ("11 render --height 100", ["render", "RUN", "--height", "100"], {}, 1,
+    ("11c render --width 0", ["render", "RUN", "--width", "0"], {}, 2, ["--width", "got 0"]),
+    ("11d render --fps 0", ["render", "RUN", "--fps", "0"], {}, 2, ["--fps", "got 0"]),
+    ("11e render --fps -5", ["render", "RUN", "--fps", "-5"], {}, 2, ["--fps", "got -5"]),
+    ("11 render --height 100", ["render", "RUN", "--height", "100"], {}, 2,
      ["--height", "multiple of 16"]),
     ("12c report of a file", ["report", "/etc/hostname"], {}, 1, ["/etc/hostname is a file"]),
     ("12d weights [0, 0]", ["evolve", *TINY, "--set", "study.algorithms=[weighted_sum]",
      "--set", "algorithms.weighted_sum.weights=[0, 0]"], {}, 2,
      ["algorithms.weighted_sum.weights", "at least one of them > 0"]),
+    # issue 41 (the numbers are its items): the cases that need the command itself; the rest
+    # (bounds, values, names, out-dirs, render outputs) are in test_faults_fast.py, in process
+    ("41-2b report of an edited config without its checkpoint", ["report", "EDITED_NO_CKPT"], {},
+     1, ["config.yaml was changed after the run", "setup.json", "NNType3"]),
+    ("41-2b render of an edited config without its checkpoint", ["render", "EDITED_NO_CKPT"], {},
+     1, ["config.yaml was changed after the run"]),
+    ("41-2c resume with a corrupt versions.json", ["evolve", "--resume", "BAD_VERSIONS"], {}, 1,
+     ["versions.json", "corrupt", "a resume checks"]),
+    ("41-2c resume without versions.json", ["evolve", "--resume", "NO_VERSIONS"], {}, 1,
+     ["versions.json: it is missing"]),
+    ("41-4 a sweep point ../outside", ["study", "--resume", "OUTSIDE"], {}, 1,
+     ["'../outside' is not a folder inside the sweep"]),
+    ("41-7d --config on a resume", ["evolve", "--resume", "RUN", "--config", "thesis"], {}, 2,
+     ["--config thesis", "keeps the config it was started with", "drop --config"]),
+    ("41-8b MUJOCO_GL=bogus", ["render", "RUN"], {"MUJOCO_GL": "bogus"}, 2,
+     ["MUJOCO_GL must be one of egl, osmesa, glfw", "'bogus'"]),
+    ("41-8e memory limit 10 bytes", ["evolve", *TINY], {"EVOLOCO_MEMORY_LIMIT": "10"}, 1,
+     ["10 bytes", "KiB", "raise EVOLOCO_MEMORY_LIMIT"]),
 ]  # fmt: skip
 
 
@@ -225,6 +261,7 @@ def test_refused_in_one_line_before_compiling(
 def test_refused_cases_cover_every_item():
     items = {case.split()[0].rstrip("abcdef") for case, *_ in REFUSED}
     assert items >= {"2", "3", "4", "5", "6", "8", "10", "11", "12"}
+    assert {"41-2", "41-4", "41-7", "41-8"} <= items
 
 
 # ----------------------------------------------------------------------------- made right
@@ -361,7 +398,12 @@ def test_a_read_only_run_directory(env, finished, tmp_path, tmpfs):
     if proc.returncode != 0:
         pytest.skip(f"cannot remount read-only ({proc.stderr.decode().strip()})")
     before = tree_digest(disk)
-    one_line(evoloco(["report", run], env, tmp_path), 1, ["EROFS", "read-only"])
+    line = one_line(evoloco(["report", run], env, tmp_path), 1, ["EROFS", "read-only"])
+    assert "--out-dir" not in line  # 41-8j: a report has no --out-dir
+    # 41-1: render on a read-only disk exited 0 and printed the path of no video
+    proc = evoloco(["render", run], env, tmp_path)
+    line = one_line(proc, 1, ["EROFS", "read-only", "--output"])
+    assert proc.stdout == "" and "--out-dir" not in line
     proc = evoloco(["evolve", "--resume", stopped, "--generations", GENERATIONS + 2], env, tmp_path)
     one_line(proc, 1, ["EROFS", "read-only"])
     assert "compiling" not in proc.stderr
@@ -479,3 +521,97 @@ def test_a_failed_sweep_leaves_no_half_made_directory(tmp_path, monkeypatch):
     monkeypatch.undo()
     rundir.create_sweep(tmp_path / "sw", points, {})
     assert rundir.sweep_points(tmp_path / "sw") == [label for label, _ in points]
+
+
+# ----------------------------------------------------------------------------- issue 41
+
+
+def _workers(run: Path) -> list[str]:
+    """Command lines of live render workers of `run`'s videos."""
+    found = []
+    for cmdline in Path("/proc").glob("[0-9]*/cmdline"):
+        try:
+            text = cmdline.read_bytes().replace(b"\0", b" ").decode()
+        except OSError:
+            continue
+        if "evoloco.render_worker" in text and str(run) in text:
+            found.append(text)
+    return found
+
+
+def test_a_video_on_a_full_disk_is_refused_and_the_old_one_kept(env, finished, tmp_path, tmpfs):
+    # 41-1: a full disk left an unplayable MP4 ("moov atom not found") announced with exit 0
+    disk = tmpfs("4m")
+    run = copy_run(finished, disk)
+    for name in ("plots", "tables", "checkpoint.npz", "metrics.jsonl"):
+        shutil.rmtree(run / name) if (run / name).is_dir() else (run / name).unlink()
+    (run / "best_gait.mp4").write_bytes(b"the video made before")
+    free = os.statvfs(disk).f_bavail * os.statvfs(disk).f_frsize
+    (disk / "filler").write_bytes(b"\0" * (free - 24 * 1024))
+    before = tree_digest(disk)
+    proc = evoloco(["render", run, "--width", "320", "--height", "240"], env, tmp_path)
+    if "offscreen rendering failed" in proc.stderr:
+        pytest.skip("no offscreen OpenGL on this machine")
+    one_line(proc, 1, ["best_gait.mp4", "ENOSPC"])
+    assert proc.stdout == "" and tree_digest(disk) == before
+
+
+def test_a_killed_render_leaves_no_worker_and_no_temporary_folder(env, finished, tmp_path):
+    # 41-1: SIGKILL of `render` left a worker that wrote the video 10 s later, and a folder
+    run = copy_run(finished, tmp_path)
+    before = tree_digest(run)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "evoloco.cli", "render", str(run), "--width", "1024", "--height",
+         "768"], env=env, cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    )  # fmt: skip
+    deadline = time.monotonic() + 120
+    while not _workers(run):
+        assert proc.poll() is None and time.monotonic() < deadline, "no render worker started"
+        time.sleep(0.05)
+    time.sleep(random.Random(41).uniform(0.0, 3.0))  # while it imports, renders or encodes
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(60)
+    deadline = time.monotonic() + 30
+    while _workers(run) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not _workers(run)
+    time.sleep(2)  # a worker that survived would write its video by now
+    assert tree_digest(run) == before
+
+
+@pytest.mark.parametrize("command", ["report", "render"])
+def test_report_and_render_refuse_while_the_run_holds_its_lock(env, finished, tmp_path, command):
+    # 41-5: a summary made mid-run said "the run stopped ... --resume"; a video of generation
+    # 255 was left in a finished --no-video run
+    run = copy_run(finished, tmp_path)
+    held = os.open(run, os.O_RDONLY)
+    fcntl.flock(held, fcntl.LOCK_EX)  # as a running `evolve` holds it
+    try:
+        before = tree_digest(run)
+        doing = {"report": "reporting it", "render": "rendering it"}[command]
+        one_line(evoloco([command, run], env, tmp_path), 1, ["in use by another", doing])
+        assert tree_digest(run) == before
+    finally:
+        os.close(held)
+
+
+def test_a_reader_that_closes_stdout_and_a_full_stdout(env, tmp_path):
+    # 41-8h: `evoloco config thesis | head -1` ended with "error: Broken pipe", exit 1
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "evoloco.cli", "config", "thesis", "--set",
+         f"study.seeds={list(range(20000))}"], env=env, cwd=tmp_path,
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+    )  # fmt: skip
+    first = proc.stdout.readline()
+    proc.stdout.close()  # what head -1 does
+    err = proc.stderr.read().decode()
+    assert proc.wait(120) == 0 and first.startswith(b"creature:"), err
+    assert err == "", err
+    # 41-8i: stdout to /dev/full said "choose another --out-dir"
+    with open("/dev/full", "w") as full:
+        proc = subprocess.run(
+            [sys.executable, "-m", "evoloco.cli", "config", "quick"], env=env, cwd=tmp_path,
+            stdout=full, stderr=subprocess.PIPE, text=True, timeout=120,
+        )  # fmt: skip
+    line = one_line(proc, 1, ["standard output", "ENOSPC"])
+    assert "--out-dir" not in line

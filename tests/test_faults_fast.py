@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 import yaml
 
-from evoloco import cli, commands, render, rundir, runner
+from evoloco import cli, commands, render, rundir, runner, yamlio
 from evoloco import config as cfg
 from evoloco.config import ConfigError
 
@@ -43,7 +43,7 @@ def test_a_config_file_larger_than_the_bound_is_refused_without_reading_on(tmp_p
     refused(r"'/dev/zero' is larger than 1 MiB", cfg.load_config, "/dev/zero")
     assert time.monotonic() - start < 5
     big = tmp_path / "big.yaml"
-    big.write_text("evolution: {population: 8}\n" + "# padding\n" * (cfg.MAX_FILE_BYTES // 10))
+    big.write_text("evolution: {population: 8}\n" + "# padding\n" * (yamlio.MAX_FILE_BYTES // 10))
     refused("larger than 1 MiB", cfg.load_config, big)
 
 
@@ -105,7 +105,7 @@ def _yaml_1_1(text: str):
     class Old(yaml.SafeLoader):
         pass
 
-    Old.add_implicit_resolver("tag:yaml.org,2002:float", cfg.FLOAT_1_2, list("-+0123456789."))
+    Old.add_implicit_resolver("tag:yaml.org,2002:float", yamlio.FLOAT_1_2, list("-+0123456789."))
     return yaml.load(text, Loader=Old)
 
 
@@ -116,9 +116,9 @@ def _yaml_1_1(text: str):
 )  # fmt: skip
 def test_integers_are_yaml_1_2(text, value):
     # 7a: 017 was YAML 1.1's octal 15, 1:30 its sexagesimal 90; int(text, 10) is what was meant
-    got = cfg._parse_yaml(f"a: {text}")["a"]
+    got = yamlio.load(f"a: {text}")["a"]
     assert got == value and type(got) is type(value)
-    assert yaml.load(yaml.dump({"a": got}, Dumper=cfg._Dumper), Loader=cfg._UniqueKeyLoader) == {
+    assert yaml.load(yaml.dump({"a": got}, Dumper=yamlio.Dumper), Loader=yamlio.Loader) == {
         "a": got
     }
 
@@ -140,7 +140,7 @@ def committed_configs() -> list[Path]:
 def test_every_committed_config_reads_as_it_did(path):
     # the YAML changes (1.2 integers, bounds) leave every committed file's values as they were
     text = path.read_text()
-    assert cfg._plain_yaml(cfg._parse_yaml(text)) == cfg._plain_yaml(_yaml_1_1(text))
+    assert cfg._plain_yaml(yamlio.load(text)) == cfg._plain_yaml(_yaml_1_1(text))
     if path.parent.name != "configs" or "sweep" not in text:
         cfg.load_sweep(path)  # validates, bounds included
 
