@@ -6,11 +6,11 @@
 #   bash benchmarks/gpu_thesis.sh start 480     a new run in /tmp/runs/thesis
 #   bash benchmarks/gpu_thesis.sh resume 540    every later piece while the machine is warm
 #   bash benchmarks/gpu_thesis.sh carried 540   on a fresh machine: the committed run
-#                                               (benchmarks/results/thesis_run/, which travels
+#                                               (benchmarks/results/thesis_warp/, which travels
 #                                               with the working tree) resumed
 # Each piece appends its wall time to the run's pieces.txt and brings the run directory back as
 # $OUT/thesis_run.tgz.part-aa, -ab, ... (15 MB parts: join with cat, then tar xzf). Commit it at
-# once as benchmarks/results/thesis_run/ (benchmarks/thesis_commit.sh).
+# once as benchmarks/results/thesis_warp/ (benchmarks/thesis_commit.sh).
 set -uo pipefail
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1 WARP_CACHE_PATH=/tmp/cache/warp
 export JAX_COMPILATION_CACHE_DIR=/tmp/cache/jax
@@ -22,7 +22,7 @@ case "$1" in
       --set "creature.deterministic=$det") ;;
   resume) args=(study --resume "$run") ;;
   carried)
-    mkdir -p /tmp/runs && rm -rf "$run" && cp -r benchmarks/results/thesis_run "$run"
+    mkdir -p /tmp/runs && rm -rf "$run" && cp -r benchmarks/results/thesis_warp "$run"
     if ls "$run"/checkpoint.npz.part-* >/dev/null 2>&1; then
       cat "$run"/checkpoint.npz.part-* > "$run/checkpoint.npz" && rm "$run"/checkpoint.npz.part-*
     fi

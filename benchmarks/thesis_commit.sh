@@ -1,12 +1,12 @@
 #!/usr/bin/env bash
 # Unpack a thesis piece that came back from the GPU machine (benchmarks/gpu_thesis.sh) into
-# benchmarks/results/thesis_run/, the run directory that travels with the working tree to the
+# benchmarks/results/thesis_warp/, the run directory that travels with the working tree to the
 # next machine: checkpoint.npz split in 15 MB parts where it is larger (the device's limit on a
 # file that comes back), history.json left out (history.npz holds it).
 #   bash benchmarks/thesis_commit.sh /work/.device/<call>/files
 set -euo pipefail
 from=$1
-dest=benchmarks/results/thesis_run
+dest=benchmarks/results/thesis_warp
 tmp=$(mktemp -d)
 cat "$from"/thesis_run.tgz.part-* | tar xzf - -C "$tmp"
 rm -f "$tmp/history.json"

@@ -8,17 +8,27 @@ generations is hashed, so settings that must give the same bits can be checked t
 
   python -m benchmarks.thesis_speed --generations 2 --max-batch 128,4800 \
       --out benchmarks/results/thesis_speed_c_cpu.json
+
+With --watch RUN_DIR it measures a run in progress instead (benchmarks/thesis_cpu.sh's, whose pid
+is in RUN_DIR/run.pid): the wall time of each of its next --generations generations (a line of
+metrics.jsonl each, at run.chunk 1) and the CPU time its process used meanwhile (/proc).
+
+  python -m benchmarks.thesis_speed --watch benchmarks/results/thesis_c --generations 2 \
+      --out benchmarks/results/thesis_speed_c_cpu.json
 """
 
 from __future__ import annotations
 
 import argparse
 import hashlib
+import json
 import os
 import time
+from pathlib import Path
 
 import jax
 import numpy as np
+import yaml
 
 from benchmarks.throughput import emit, header
 from evoloco import study
@@ -66,6 +76,49 @@ def measure(overrides: list[str], generations: int, max_batch: int | None) -> di
     return row
 
 
+def process_cpu_seconds(pid: int) -> float:
+    """utime + stime of a process, all its threads (/proc/PID/stat)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def watch(run_dir: Path, generations: int, poll: float = 0.2) -> dict:
+    """The next `generations` generations of the run in run_dir, timed from outside its process."""
+    pid = int((run_dir / "run.pid").read_text())
+    metrics = run_dir / "metrics.jsonl"
+
+    def lines() -> int:
+        return len(metrics.read_text().splitlines()) if metrics.exists() else 0
+
+    seen = lines()
+    while lines() == seen:  # the generation in progress when the watch began is not timed
+        time.sleep(poll)
+    row = {"pid": pid, "generations": []}
+    for _ in range(generations):
+        seen, load0 = lines(), os.getloadavg()[0]
+        t0, cpu0 = time.perf_counter(), process_cpu_seconds(pid)
+        while lines() == seen:
+            time.sleep(poll)
+        wall, cpu = time.perf_counter() - t0, process_cpu_seconds(pid) - cpu0
+        last = json.loads(metrics.read_text().splitlines()[-1])
+        entry = {
+            "generation": last["generation"],
+            "wall_s": wall,
+            "cpu_s": cpu,
+            "cores": cpu / wall,
+        }
+        row["generations"].append({**entry, "load": [load0, os.getloadavg()[0]]})
+        print(
+            f"generation {last['generation']}: {wall:.1f} s, {cpu / wall:.2f} cores, load "
+            f"{load0:.2f}-{os.getloadavg()[0]:.2f}",
+            flush=True,
+        )
+    row["max_batch"] = yaml.safe_load((run_dir / "config.yaml").read_text())["run"]["max_batch"]
+    row["seconds_per_generation"] = float(np.mean([g["wall_s"] for g in row["generations"]]))
+    row["cores_busy"] = float(np.mean([g["cores"] for g in row["generations"]]))
+    return row
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--generations", type=int, default=2, help="timed generations after 0")
@@ -73,8 +126,14 @@ def main(argv=None):
         "--max-batch", default="default", help="comma-separated run.max_batch values ('default')"
     )
     parser.add_argument("--set", action="append", default=[], help="config override KEY=VALUE")
+    parser.add_argument("--watch", type=Path, default=None, help="a run directory in progress")
     parser.add_argument("--out", default=None)
     args = parser.parse_args(argv)
+    if args.watch is not None:
+        result = {**header("thesis_speed"), "watched": args.watch.name, "cpus": os.cpu_count()}
+        result["rows"] = [watch(args.watch, args.generations)]
+        emit(result, args.out)
+        return result
     overrides = ["creature.impl=c", *args.set]
     result = {**header("thesis_speed"), "overrides": overrides, "cpus": os.cpu_count(), "rows": []}
     for value in args.max_batch.split(","):
