@@ -20,9 +20,14 @@ from __future__ import annotations
 
 import argparse
 import functools
+import importlib.metadata
 import os
+import platform
 import sys
 from pathlib import Path
+
+import evoloco
+from evoloco import logs
 
 
 def _isolate_gl() -> None:
@@ -59,15 +64,19 @@ MAIN_HELP = """\
 Evolve quadruped locomotion controllers on MuJoCo MJX (Teo 2003, chapter 3, rebuilt in JAX).
 
 examples:
-  evoloco evolve                                  quick study (configs/quick.yaml), a few minutes
+  evoloco evolve                                  quick study (configs/quick.yaml), 30 s on 2 cores
   evoloco evolve --set evolution.generations=50   any config value can be overridden
   evoloco study thesis                            the thesis study (Table 3.4; GPU recommended)
-  evoloco study --resume runs/thesis              continue a stopped run, bit for bit
-  evoloco evolve --resume runs/x --generations 50 extend a run to 50 generations, bit for bit
+  evoloco study --resume runs/thesis              continue a stopped run
+  evoloco evolve --resume runs/x --generations 50 extend a run to 50 generations
   evoloco report runs/thesis                      tables and plots from saved results
   evoloco render runs/thesis --arch NNType3       video of the best NNType3 gait
   evoloco bench throughput                        run benchmarks/throughput.py
   evoloco config quick                            print a resolved config
+
+A resumed or extended run is bit for bit the unbroken one on the CPU's plain C physics (impl c,
+the CPU's default), not on a GPU, whose physics rounds with the order of its atomics (README,
+"Reproducibility").
 
 Run `evoloco COMMAND --help` for each command's options.
 """
@@ -91,8 +100,8 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--generations",
         type=int,
-        help="evolution.generations; with --resume, more than the run's own extends it (bit for "
-        "bit as if asked for from the start)",
+        help="evolution.generations; with --resume, more than the run's own extends it (on the "
+        "CPU's C physics bit for bit as if asked for from the start; not on a GPU)",
     )
     p.add_argument("--name", help="run directory name under --out-dir (default: a timestamp)")
     p.add_argument("--out-dir", help="parent folder of run directories (default: runs)")
@@ -112,7 +121,11 @@ def _build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="evoloco", description=MAIN_HELP, formatter_class=_Formatter
     )
-    parser.add_argument("--version", action="store_true", help="print versions and exit")
+    parser.add_argument(
+        "--version",
+        action="store_true",
+        help="print the version (and the physics stack's) and exit",
+    )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     command = functools.partial(sub.add_parser, formatter_class=_Formatter)
 
@@ -121,10 +134,10 @@ def _build_parser() -> argparse.ArgumentParser:
         help="one run with the quick defaults",
         description="""\
 Evolve controllers: one run directory holding every algorithm x architecture x seed of the config
-(default: configs/quick.yaml, a SPANN study that takes a few minutes on a CPU). Writes the config,
-versions, history, best genomes, Pareto fronts, t-test tables, plots and a video of the best gait
-into runs/<name>; checkpoints as it goes. Ctrl-C stops after the current chunk of generations with
-a checkpoint; --resume continues it.
+(default: configs/quick.yaml, a SPANN study: 30 s on a 2-core CPU at load 1.1-1.3, compiling
+included, docs/quick_run/README.md). Writes the config, versions, history, best genomes, Pareto
+fronts, t-test tables, plots and a video of the best gait into runs/<name>; checkpoints as it goes.
+Ctrl-C stops after the current chunk of generations with a checkpoint; --resume continues it.
 
 examples:
   evoloco evolve
@@ -181,8 +194,10 @@ examples:
         description="""\
 (Re)write the tables and plots of a finished run from its saved results: summary.md, ttest.md,
 comparisons.md and tables/*.csv (every comparison, evoloco.tables), gait.npz (the best gait,
-replayed), plots/f1.png, plots/fronts.png, plots/gait.png. A stopped run (a checkpoint, no final
-results) is reported as far as its checkpoint goes, each table marked partial.
+replayed) and five plots: plots/f1.png (best f1 per generation), plots/fronts.png (the final
+Pareto fronts), plots/rates.png (the self-adapted rates), plots/hypervolume.png (per generation)
+and plots/gait.png (the best gait's joint angles). A stopped run (a checkpoint, no final results)
+is reported as far as its checkpoint goes, each table marked partial.
 
 examples:
   evoloco report runs/thesis
@@ -212,7 +227,14 @@ examples:
     p.add_argument(
         "--mix-versions", action="store_true", help="report runs of different algorithm versions"
     )
-    p.add_argument("--replay-c", action="append", default=[], metavar="JSON")
+    p.add_argument(
+        "--replay-c",
+        action="append",
+        default=[],
+        metavar="JSON",
+        help="a benchmarks/replay_c.py result: the run's best genomes replayed in plain MuJoCo "
+        "(C, float64), quoted beside what evolution recorded (repeatable)",
+    )
     p.add_argument("--out", help="write here (between its markers if it has them), not stdout")
 
     p = command(
@@ -281,13 +303,32 @@ examples:
     return parser
 
 
+VERSION_OF = ("jax", "jaxlib", "mujoco", "mujoco-mjx", "warp-lang")  # the stack under the physics
+
+
+def version_line() -> str:
+    """'evoloco 0.1.0 (Python 3.11.7, jax 0.10.2, ...)' from the installed packages' metadata,
+    without importing them (each run's versions.json has the full record)."""
+    found = [f"Python {platform.python_version()}"]
+    for dist in VERSION_OF:
+        try:
+            found.append(f"{dist} {importlib.metadata.version(dist)}")
+        except importlib.metadata.PackageNotFoundError:
+            pass
+    return f"evoloco {evoloco.__version__} ({', '.join(found)})"
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the `evoloco` console script; returns the exit code (evoloco.commands)."""
     parser = _build_parser()
     args = parser.parse_args(argv)  # --help and usage errors exit here, before JAX loads
-    if not args.command and not args.version:
+    if args.version:
+        print(version_line())
+        return 0
+    if not args.command:
         parser.print_help()
         return 2
+    logs.to_stderr()  # the evoloco logger's lines as 'evoloco: MESSAGE' on stderr
     try:
         from evoloco import commands  # noqa: PLC0415 - JAX and MuJoCo load once parsed
     except KeyboardInterrupt:

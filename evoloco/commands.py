@@ -307,11 +307,6 @@ def cmd_config(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-def _print_versions() -> int:
-    print(rundir.to_json(runner.versions()))
-    return EXIT_OK
-
-
 COMMANDS = {
     "evolve": cmd_evolve,
     "study": cmd_study,
@@ -370,8 +365,6 @@ def run(args: argparse.Namespace) -> int:
     except ConfigError as err:
         _error(str(err))
         return EXIT_USAGE
-    if args.version:
-        return _print_versions()
     try:
         devices.init_distributed()  # a multi-host run (JAX_COORDINATOR_ADDRESS): before JAX starts
     except ValueError as err:

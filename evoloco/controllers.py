@@ -20,10 +20,16 @@ SHARPNESS = 1.0  # D in sigma(z) = 1 / (1 + exp(-D z))
 
 
 class NNType(enum.IntEnum):
+    """The four architectures by code; str() and f-strings give the names configs use
+    ("NNType3"), int() the code."""
+
     TYPE0 = 0  # feed-forward
     TYPE1 = 1  # feed-forward + direct input-output links
     TYPE2 = 2  # Elman recurrence on the hidden units
     TYPE3 = 3  # both
+
+    def __str__(self) -> str:
+        return f"NNType{self.value}"
 
 
 ARCHITECTURES = tuple(f"NNType{t.value}" for t in NNType)  # the names configs use

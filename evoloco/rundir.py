@@ -46,7 +46,6 @@ import math
 import os
 import secrets
 import shutil
-import sys
 import warnings
 import zipfile
 from collections.abc import Callable, Iterator
@@ -60,6 +59,7 @@ import numpy as np
 from evoloco import algorithms
 from evoloco import config as config_mod
 from evoloco.config import Config
+from evoloco.logs import log  # the package's logger (evoloco.logs); importers use it from here too
 
 CONFIG = "config.yaml"
 VERSIONS = "versions.json"
@@ -78,12 +78,6 @@ CHECKPOINT_FORMAT = 2  # 2: the default repair of self-adapted rates is no longe
 
 class RunDirError(RuntimeError):
     """A run directory that cannot be used: missing, incomplete, in use, or a refused checkpoint."""
-
-
-def log(message: str) -> None:
-    """'evoloco: MESSAGE' on stderr, in one write: lines from several threads do not mix."""
-    sys.stderr.write(f"evoloco: {message}\n")
-    sys.stderr.flush()
 
 
 # ----------------------------------------------------------------------------- writing

@@ -27,6 +27,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -40,7 +41,7 @@ from evoloco import devices, physics, programs, rollout, rundir
 from evoloco import study as study_mod
 from evoloco.config import Config
 from evoloco.genome import NUM_INPUTS, NUM_OUTPUTS
-from evoloco.rundir import log
+from evoloco.logs import Callback, Progress, generation_metrics, log, warn
 
 SIGNAL_EXIT = {signal.SIGINT: 130, signal.SIGTERM: 143}  # 128 + signal number
 
@@ -348,6 +349,7 @@ def run(
     run_dir: str | os.PathLike | None = None,
     resume: bool = False,
     stop: StopRequest | None = None,
+    callbacks: Sequence[Callback] = (),
 ) -> Path:
     """Run (or resume) a study to the end and save its results into a run directory.
 
@@ -359,6 +361,9 @@ def run(
       resume: continue from run_dir/checkpoint.npz.
       stop: a StopRequest set by the caller's signal handlers (the CLI's); None: Ctrl-C and
         SIGTERM are caught here while chunks run (main thread only).
+      callbacks: metrics callbacks (evoloco.logs): each called with one logs.Progress per
+        generation, in order, as each chunk of generations arrives (after its metrics.jsonl
+        line). A callback that raises stops the run with a checkpoint, and its error goes on.
     Returns:
       The run directory, with history, best genomes and fronts saved (rundir.save_results).
     Raises:
@@ -390,7 +395,7 @@ def run(
         rundir.check_writable(run_dir)  # before compiling, as a corrupt metrics log:
         rundir.read_metrics(run_dir)
         with rundir.lock(run_dir):
-            return _run(config, run_dir, resume, stop, on)
+            return _run(config, run_dir, resume, stop, on, callbacks)
     # a run records the implementation "auto" chose here, so that its resume anywhere runs the
     # same physics (or says why it cannot)
     config = config_mod.replace(
@@ -402,11 +407,21 @@ def run(
     path = (Path(run_dir) if run_dir is not None else rundir.new_run_dir(config)) if named else None
     rundir.check_writable(path or Path(config.run.out_dir))  # before compiling
     check_memory({}, config, config.run.max_batch, before=True)
-    return _run(config, path, resume, stop, on)
+    return _run(config, path, resume, stop, on, callbacks)
+
+
+def chunk_name(n: int) -> str:
+    """The name of the program that runs n generations: "1 generation", "5 generations"."""
+    return f"{n} generation{'' if n == 1 else 's'}"
 
 
 def _run(
-    config: Config, run_dir: Path | None, resume: bool, stop: StopRequest | None, on: tuple
+    config: Config,
+    run_dir: Path | None,
+    resume: bool,
+    stop: StopRequest | None,
+    on: tuple,
+    callbacks: Sequence[Callback] = (),
 ) -> Path:
     own_signals = stop is None
     stop = stop or StopRequest()
@@ -417,7 +432,7 @@ def _run(
     if resume:
         impl = rollout.resolve_impl(config.creature.impl)
         for warning in check_physics_versions(rundir.load_versions(run_dir), impl):
-            log(f"warning: {warning}")
+            warn(f"warning: {warning}")
     if resume and (run_dir / rundir.CHECKPOINT).exists():
         state, history = rundir.load_checkpoint(run_dir / rundir.CHECKPOINT, abstract, config)
     if jax.process_count() > 1:
@@ -453,7 +468,7 @@ def _run(
     for n in sorted(set(plan), reverse=True):
         todo.append(
             programs.Program(
-                f"{n} generations",
+                chunk_name(n),
                 f"a scan of propose, evaluate {episodes}, accept",
                 functools.partial(study.advance.lower, abstract, n),
                 options[n],
@@ -484,7 +499,9 @@ def _run(
             state = compiled["generation 0"]()
         elif start >= total:
             log(f"{run_dir} has all {start} generations; writing its results")
-        return _chunks(config, run_dir, study, compiled, state, history, plan, stop, own_signals)
+        return _chunks(
+            config, run_dir, study, compiled, state, history, plan, stop, own_signals, callbacks
+        )
 
 
 def _compile_options(config: Config, plan: list[int]) -> dict[int, Any]:
@@ -531,9 +548,11 @@ def _follow(config: Config, on: tuple) -> None:
     jax.block_until_ready(state)
 
 
-def _chunks(config, run_dir, study, compiled, state, history, plan, stop, own_signals) -> Path:
-    """The chunk loop, then the results. Checkpoints every run.checkpoint_every generations and
-    when a stop is requested."""
+def _chunks(
+    config, run_dir, study, compiled, state, history, plan, stop, own_signals, callbacks
+) -> Path:
+    """The chunk loop, then the results. Checkpoints every run.checkpoint_every generations, when
+    a stop is requested and when a callback raises."""
     total, every = config.evolution.generations, config.run.checkpoint_every
     ckpt_path = run_dir / rundir.CHECKPOINT
     start = int(np.asarray(state.generation))
@@ -549,7 +568,7 @@ def _chunks(config, run_dir, study, compiled, state, history, plan, stop, own_si
     try:
         with signals or contextlib.nullcontext(), _progress_bar(config, start) as bar:
             for n in plan:
-                new_state, h = compiled[f"{n} generations"](done[0])
+                new_state, h = compiled[chunk_name(n)](done[0])
                 chunk = _history_to_numpy(h)
                 done = (new_state, (*done[1], chunk))
                 gen = int(np.asarray(new_state.generation))
@@ -560,6 +579,8 @@ def _chunks(config, run_dir, study, compiled, state, history, plan, stop, own_si
                     rundir.metrics_record(chunk, study.algorithms, study.architectures, seconds)
                 )
                 rundir.write_metrics(run_dir, metrics)
+                if callbacks:
+                    _call_back(callbacks, run_dir, chunk, study, seconds, done, ckpt_path, config)
                 crossed = every > 0 and (gen // every) > ((gen - n) // every)
                 if stop.signum is not None or (crossed and gen < total):
                     done = (done[0], (_joined(done[1], config),))
@@ -585,6 +606,20 @@ def _chunks(config, run_dir, study, compiled, state, history, plan, stop, own_si
     log(f"evolved {gen - start} generations in {time.time() - t0:.1f} s")
     save_results(run_dir, study, state, history)
     return run_dir
+
+
+def _call_back(callbacks, run_dir, chunk, study, seconds, done, ckpt_path, config) -> None:
+    """Each callback with each generation of `chunk`; a callback that raises: a checkpoint of
+    `done` (the state and history so far), then its error."""
+    rows = generation_metrics(chunk, study.algorithms, study.architectures)
+    try:
+        for generation, metrics in zip(chunk["generation"].tolist(), rows, strict=True):
+            progress = Progress(run_dir, int(generation), seconds, metrics)
+            for callback in callbacks:
+                callback(progress)
+    except Exception:
+        _checkpoint(ckpt_path, done[0], _joined(done[1], config), config)
+        raise
 
 
 def _best(state: Any) -> dict[str, np.ndarray]:
