@@ -142,7 +142,7 @@ def run(
     writer = None
     if tensorboard:
         writer = TensorBoard(None if tensorboard is True else tensorboard)
-        callbacks = (*callbacks, writer)
+        callbacks = (writer, *callbacks)  # first: the events are on disk when the others run
     finished = (
         resume
         and run_dir is not None

@@ -19,7 +19,9 @@ from __future__ import annotations
 
 import logging
 import math
+import os
 import sys
+import time
 import warnings
 from collections.abc import Callable
 from pathlib import Path
@@ -123,41 +125,51 @@ def generation_metrics(
 
 class TensorBoard:
     """A metrics callback that writes each generation's metrics as TensorBoard scalars (step =
-    generation) into `log_dir` (None: RUN_DIR/tensorboard), flushed at once.
+    generation) into `log_dir` (None: RUN_DIR/tensorboard), on disk before it returns.
 
-    On a resume, the events of the generations run again are purged (tensorboardX's
-    purge_step), so TensorBoard shows one curve per metric. Needs tensorboardX (the
-    `tensorboard` extra): ModuleNotFoundError with how to install it on construction, before a
-    run compiles anything.
+    tensorboardX makes the events and writes the file (its synchronous EventsWriter: its
+    SummaryWriter queues events for a thread, so a flush does not promise they are on disk). On a
+    resume, the events of the generations run again are purged as tensorboardX's purge_step
+    does (a SessionLog START at the first generation), so TensorBoard shows one curve per metric.
+    Needs tensorboardX (the `tensorboard` extra): ModuleNotFoundError with how to install it on
+    construction, before a run compiles anything.
     """
 
     def __init__(self, log_dir: str | Path | None = None) -> None:
         try:
-            import tensorboardX  # noqa: PLC0415 - an optional extra, loaded only when asked for
+            from tensorboardX import event_file_writer, summary  # noqa: PLC0415 - optional
+            from tensorboardX.proto import event_pb2  # noqa: PLC0415
         except ModuleNotFoundError as err:
             raise ModuleNotFoundError(
                 f"TensorBoard event files need tensorboardX ({err.name} is missing): "
                 f"{TENSORBOARD_INSTALL}",
                 name=err.name,
             ) from None
-        self._module = tensorboardX
+        self._tbx = (event_file_writer, summary, event_pb2)
         self.log_dir = None if log_dir is None else Path(log_dir)
-        self._writer: Any = None
+        self._events: Any = None
 
     def __call__(self, progress: Progress) -> None:
-        if self._writer is None:
-            where = self.log_dir or Path(progress.run_dir) / TENSORBOARD_DIR
-            self.log_dir = where
-            self._writer = self._module.SummaryWriter(
-                str(where), purge_step=progress.generation, flush_secs=3600
+        event_file_writer, summary, event_pb2 = self._tbx
+        if self._events is None:
+            self.log_dir = self.log_dir or Path(progress.run_dir) / TENSORBOARD_DIR
+            self.log_dir.mkdir(parents=True, exist_ok=True)
+            # one file per writer: the name holds the process and the first generation
+            suffix = f".{os.getpid()}.from{progress.generation}"
+            self._events = event_file_writer.EventsWriter(str(self.log_dir / "events"), suffix)
+            start = event_pb2.SessionLog(status=event_pb2.SessionLog.START)
+            self._events.write_event(event_pb2.Event(step=progress.generation, session_log=start))
+        now = time.time()
+        scalars = {**progress.metrics, "seconds": progress.seconds}
+        for name, value in scalars.items():
+            event = event_pb2.Event(
+                wall_time=now, step=progress.generation, summary=summary.scalar(name, value)
             )
-        for name, value in progress.metrics.items():
-            self._writer.add_scalar(name, value, progress.generation)
-        self._writer.add_scalar("seconds", progress.seconds, progress.generation)
-        self._writer.flush()
+            self._events.write_event(event)
+        self._events.flush()
 
     def close(self) -> None:
-        """Flush and close the event file (a later call opens a new one)."""
-        if self._writer is not None:
-            self._writer.close()
-            self._writer = None
+        """Close the event file (a later call opens a new one)."""
+        if self._events is not None:
+            self._events.close()
+            self._events = None
