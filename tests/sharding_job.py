@@ -20,7 +20,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from evoloco import config, creature, devices, rundir, runner, study
+from evoloco import config, creature, devices, logs, rundir, runner, study
 
 # 2 architectures x 3 seeds x 7 = 42 creatures: 11 per device on 4 (2 of padding)
 TINY = [
@@ -92,6 +92,7 @@ def host(out_dir: str, name: str) -> None:
 
 
 if __name__ == "__main__":
+    logs.to_stderr()  # the library's lines on stderr, as the evoloco command prints them
     if sys.argv[1] == "host":
         host(*sys.argv[2:])
     else:

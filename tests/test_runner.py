@@ -128,7 +128,8 @@ def test_compile_lines_say_what_the_compile_cache_did(tmp_path):
     # host is never kept
     code = """
 import jax, jax.numpy as jnp, numpy as np
-from evoloco import programs
+from evoloco import logs, programs
+logs.to_stderr()  # the library's lines on stderr, as the evoloco command prints them
 jax.config.update("jax_compilation_cache_dir", {cache!r})
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
 jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
