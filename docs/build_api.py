@@ -24,6 +24,7 @@ from pathlib import Path
 
 import pdoc
 import pdoc.doc
+import pdoc.extract
 import pdoc.render
 
 REPO = Path(__file__).resolve().parent.parent
@@ -127,6 +128,17 @@ def package_modules(package: str) -> list[str]:
     return [package, *sorted(m.name for m in found)]
 
 
+def pdoc_specs(names: list[str]) -> list[str]:
+    """The fewest of `names`, in order, whose pdoc expansion (a package without __all__ brings its
+    submodules) covers them all: pdoc warns of a module given twice."""
+    specs, covered = [], set()
+    for name in names:
+        if name not in covered:
+            specs.append(name)
+            covered.update(pdoc.extract.walk_specs([name]))
+    return specs
+
+
 def build(out: Path, package: str = "evoloco") -> list[str]:
     """Write the reference of `package` into `out` (index.html, one page per module); the
     problems found (none: [])."""
@@ -135,7 +147,7 @@ def build(out: Path, package: str = "evoloco") -> list[str]:
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         names = package_modules(package)
-        pdoc.pdoc(*names, output_directory=out)
+        pdoc.pdoc(*pdoc_specs(names), output_directory=out)
         modules = [pdoc.doc.Module.from_name(name) for name in names]
     for warning in caught:
         message = str(warning.message)

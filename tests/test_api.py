@@ -126,6 +126,7 @@ def _docs_loop() -> str:
     return code
 
 
+@pytest.mark.slow  # ten generations of SPANN
 def test_the_docs_loop_runs_as_written_and_evolves(capsys):
     code = _docs_loop()
     assert len([line for line in code.splitlines() if line.strip()]) <= 13  # ten, with imports
@@ -154,6 +155,7 @@ def _build_api(out: Path, *package: str, path: Path = REPO) -> subprocess.Comple
     )  # fmt: skip
 
 
+@pytest.mark.slow  # pdoc imports every module
 def test_the_api_reference_builds_from_the_docstrings():
     """pdoc writes docs/api/ (git-ignored; docs/api.md links it) without a problem."""
     out = REPO / "docs" / "api"

@@ -136,6 +136,7 @@ def tensorboard_run(tmp_path_factory):
     return done, seen, early
 
 
+@pytest.mark.slow  # runs studies
 def test_callbacks_get_every_generation_in_order(tensorboard_run):
     done, seen, _ = tensorboard_run
     assert [p.generation for p in seen] == [1, 2, 3]
@@ -145,6 +146,7 @@ def test_callbacks_get_every_generation_in_order(tensorboard_run):
         assert p.metrics == pytest.approx(_reference_metrics(done.history, p.generation - 1, 0, 0))
 
 
+@pytest.mark.slow  # runs studies
 def test_tensorboard_reads_the_events_as_the_run_goes_and_after(tensorboard_run):
     done, _, early = tensorboard_run
     hist = done.history
@@ -162,6 +164,7 @@ def test_tensorboard_reads_the_events_as_the_run_goes_and_after(tensorboard_run)
     assert hist["best_distance"][-1].max() > 0
 
 
+@pytest.mark.slow  # runs studies
 def test_a_callback_that_fails_stops_the_run_with_a_checkpoint(tmp_path):
     config = evoloco.load_config("quick", [*TINY, f"run.out_dir={tmp_path}", "run.name=fails"])
 
