@@ -49,7 +49,6 @@ import math
 import os
 import secrets
 import shutil
-import sys
 import warnings
 import zipfile
 from collections.abc import Callable, Iterator
@@ -63,6 +62,7 @@ import numpy as np
 from evoloco import algorithms
 from evoloco import config as config_mod
 from evoloco.config import Config
+from evoloco.logs import log  # the package's logger (evoloco.logs); importers use it from here too
 
 CONFIG = "config.yaml"
 SETUP = "setup.json"
@@ -84,12 +84,6 @@ CHECKPOINT_FORMAT = 2  # 2: the default repair of self-adapted rates is no longe
 
 class RunDirError(RuntimeError):
     """A run directory that cannot be used: missing, incomplete, in use, or a refused checkpoint."""
-
-
-def log(message: str) -> None:
-    """'evoloco: MESSAGE' on stderr, in one write: lines from several threads do not mix."""
-    sys.stderr.write(f"evoloco: {message}\n")
-    sys.stderr.flush()
 
 
 # ----------------------------------------------------------------------------- writing
@@ -389,6 +383,14 @@ def load_run_config(run_dir: Path, overrides: list[str] = ()) -> Config:
 
 
 def load_versions(run_dir: Path) -> dict[str, Any]:
+    """The run's versions.json ({} where it is missing or unreadable: a report says what it can)."""
+    try:
+        return checked_versions(run_dir)
+    except RunDirError:
+        return {}
+
+
+def checked_versions(run_dir: Path) -> dict[str, Any]:
     """The run's versions.json: {distribution: version string or null, ...}; RunDirError where it
     is missing, unreadable or not such a record (a resume could not check the physics versions
     it guards)."""

@@ -24,10 +24,10 @@ import os
 import platform
 import resource
 import signal
-import subprocess
 import sys
 import threading
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -37,11 +37,11 @@ from jax.experimental import multihost_utils
 from tqdm import tqdm
 
 from evoloco import config as config_mod
-from evoloco import devices, physics, programs, rollout, rundir
+from evoloco import devices, physics, programs, provenance, rollout, rundir
 from evoloco import study as study_mod
 from evoloco.config import Config
 from evoloco.genome import NUM_INPUTS, NUM_OUTPUTS
-from evoloco.rundir import log
+from evoloco.logs import Callback, Progress, generation_metrics, log, warn
 
 SIGNAL_EXIT = {signal.SIGINT: 130, signal.SIGTERM: 143}  # 128 + signal number
 
@@ -104,18 +104,7 @@ def versions() -> dict[str, Any]:
         "kind": getattr(devices[0], "device_kind", str(devices[0])),
         "count": len(devices),
     }
-    src = Path(__file__).resolve().parent.parent
-
-    def git(*args: str) -> str:
-        return subprocess.run(
-            ["git", "-C", str(src), *args], capture_output=True, text=True, timeout=10, check=True
-        ).stdout.strip()
-
-    try:
-        dirty = git("status", "--porcelain", "--untracked-files=no")
-        out["evoloco_commit"] = git("rev-parse", "HEAD") + ("-dirty" if dirty else "")
-    except (OSError, subprocess.SubprocessError):
-        out["evoloco_commit"] = None
+    out["evoloco_commit"] = provenance.commit()  # -dirty counts untracked sources too
     out["environment"] = config_mod.environment().model_dump()
     return out
 
@@ -382,6 +371,7 @@ def run(
     run_dir: str | os.PathLike | None = None,
     resume: bool = False,
     stop: StopRequest | None = None,
+    callbacks: Sequence[Callback] = (),
 ) -> Path:
     """Run (or resume) a study to the end and save its results into a run directory.
 
@@ -393,6 +383,9 @@ def run(
       resume: continue from run_dir/checkpoint.npz.
       stop: a StopRequest set by the caller's signal handlers (the CLI's); None: Ctrl-C and
         SIGTERM are caught here while chunks run (main thread only).
+      callbacks: metrics callbacks (evoloco.logs): each called with one logs.Progress per
+        generation, in order, as each chunk of generations arrives (after its metrics.jsonl
+        line). A callback that raises stops the run with a checkpoint, and its error goes on.
     Returns:
       The run directory, with history, best genomes and fronts saved (rundir.save_results).
     Raises:
@@ -424,7 +417,7 @@ def run(
         rundir.check_writable(run_dir)  # before compiling, as a corrupt metrics log:
         rundir.read_metrics(run_dir)
         with rundir.lock(run_dir):
-            return _run(config, run_dir, resume, stop, on)
+            return _run(config, run_dir, resume, stop, on, callbacks)
     # a run records the implementation "auto" chose here, so that its resume anywhere runs the
     # same physics (or says why it cannot)
     config = config_mod.replace(
@@ -436,11 +429,21 @@ def run(
     path = (Path(run_dir) if run_dir is not None else rundir.new_run_dir(config)) if named else None
     rundir.check_writable(path or Path(config.run.out_dir))  # before compiling
     check_memory({}, config, config.run.max_batch, before=True)
-    return _run(config, path, resume, stop, on)
+    return _run(config, path, resume, stop, on, callbacks)
+
+
+def chunk_name(n: int) -> str:
+    """The name of the program that runs n generations: "1 generation", "5 generations"."""
+    return f"{n} generation{'' if n == 1 else 's'}"
 
 
 def _run(
-    config: Config, run_dir: Path | None, resume: bool, stop: StopRequest | None, on: tuple
+    config: Config,
+    run_dir: Path | None,
+    resume: bool,
+    stop: StopRequest | None,
+    on: tuple,
+    callbacks: Sequence[Callback] = (),
 ) -> Path:
     own_signals = stop is None
     stop = stop or StopRequest()
@@ -450,8 +453,8 @@ def _run(
     state = None
     if resume:
         impl = rollout.resolve_impl(config.creature.impl)
-        for warning in check_physics_versions(rundir.load_versions(run_dir), impl):
-            log(f"warning: {warning}")
+        for warning in check_physics_versions(rundir.checked_versions(run_dir), impl):
+            warn(f"warning: {warning}")
     if resume and (run_dir / rundir.CHECKPOINT).exists():
         state, history = rundir.load_checkpoint(run_dir / rundir.CHECKPOINT, abstract, config)
     if jax.process_count() > 1:
@@ -487,7 +490,7 @@ def _run(
     for n in sorted(set(plan), reverse=True):
         todo.append(
             programs.Program(
-                f"{n} generations",
+                chunk_name(n),
                 f"a scan of propose, evaluate {episodes}, accept",
                 functools.partial(study.advance.lower, abstract, n),
                 options[n],
@@ -523,7 +526,9 @@ def _run(
                 raise
         elif start >= total:
             log(f"{run_dir} has all {start} generations; writing its results")
-        return _chunks(config, run_dir, study, compiled, state, history, plan, stop, own_signals)
+        return _chunks(
+            config, run_dir, study, compiled, state, history, plan, stop, own_signals, callbacks
+        )
 
 
 def _compile_options(config: Config, plan: list[int]) -> dict[int, Any]:
@@ -570,9 +575,11 @@ def _follow(config: Config, on: tuple) -> None:
     jax.block_until_ready(state)
 
 
-def _chunks(config, run_dir, study, compiled, state, history, plan, stop, own_signals) -> Path:
-    """The chunk loop, then the results. Checkpoints every run.checkpoint_every generations and
-    when a stop is requested."""
+def _chunks(
+    config, run_dir, study, compiled, state, history, plan, stop, own_signals, callbacks
+) -> Path:
+    """The chunk loop, then the results. Checkpoints every run.checkpoint_every generations, when
+    a stop is requested and when a callback raises."""
     total, every = config.evolution.generations, config.run.checkpoint_every
     ckpt_path = run_dir / rundir.CHECKPOINT
     start = int(np.asarray(state.generation))
@@ -588,7 +595,7 @@ def _chunks(config, run_dir, study, compiled, state, history, plan, stop, own_si
     try:
         with signals or contextlib.nullcontext(), _progress_bar(config, start) as bar:
             for n in plan:
-                new_state, h = compiled[f"{n} generations"](done[0])
+                new_state, h = compiled[chunk_name(n)](done[0])
                 chunk = _history_to_numpy(h)
                 done = (new_state, (*done[1], chunk))
                 gen = int(np.asarray(new_state.generation))
@@ -599,6 +606,8 @@ def _chunks(config, run_dir, study, compiled, state, history, plan, stop, own_si
                     rundir.metrics_record(chunk, study.algorithms, study.architectures, seconds)
                 )
                 rundir.write_metrics(run_dir, metrics)
+                if callbacks:
+                    _call_back(callbacks, run_dir, chunk, study, seconds, done, ckpt_path, config)
                 crossed = every > 0 and (gen // every) > ((gen - n) // every)
                 if stop.signum is not None or (crossed and gen < total):
                     done = (done[0], (_joined(done[1], config),))
@@ -624,6 +633,20 @@ def _chunks(config, run_dir, study, compiled, state, history, plan, stop, own_si
     log(f"evolved {gen - start} generations in {time.time() - t0:.1f} s")
     save_results(run_dir, study, state, history)
     return run_dir
+
+
+def _call_back(callbacks, run_dir, chunk, study, seconds, done, ckpt_path, config) -> None:
+    """Each callback with each generation of `chunk`; a callback that raises: a checkpoint of
+    `done` (the state and history so far), then its error."""
+    rows = generation_metrics(chunk, study.algorithms, study.architectures)
+    try:
+        for generation, metrics in zip(chunk["generation"].tolist(), rows, strict=True):
+            progress = Progress(run_dir, int(generation), seconds, metrics)
+            for callback in callbacks:
+                callback(progress)
+    except Exception:
+        _checkpoint(ckpt_path, done[0], _joined(done[1], config), config)
+        raise
 
 
 def _best(state: Any) -> dict[str, np.ndarray]:

@@ -446,7 +446,8 @@ def test_an_unreadable_versions_json_refuses_the_resume(tmp_path, text, words):
         (run / rundir.VERSIONS).unlink()
     else:
         (run / rundir.VERSIONS).write_text(text)
-    line = refused(re.escape(words), rundir.load_versions, run, error=rundir.RunDirError)
+    line = refused(re.escape(words), rundir.checked_versions, run, error=rundir.RunDirError)
+    assert rundir.load_versions(run) == {}  # a report goes on without them
     assert "start a new run" in line
 
 
