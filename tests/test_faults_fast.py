@@ -22,6 +22,8 @@ from evoloco import cli, commands, render, rundir, runner, yamlio
 from evoloco import config as cfg
 from evoloco.config import ConfigError
 
+# imageio starts ffmpeg with fork+exec, which JAX (imported here) warns about needlessly
+pytestmark = pytest.mark.filterwarnings("ignore:os.fork:RuntimeWarning")
 REPO = Path(__file__).resolve().parent.parent
 TINY = ["evolution.population=8", "evolution.steps=10", "study.seeds=[0]"]
 
