@@ -606,7 +606,12 @@ def test_checkpoint_of_another_config_is_refused(stopped, env, work):
     text = (run / "config.yaml").read_text()
     assert "steps: 20" in text
     (run / "config.yaml").write_text(text.replace("steps: 20", "steps: 21"))
-    _refused(env, work, run, ["refusing checkpoint", "different config"])
+    # found by rundir.verify_setup before anything compiles (issue 41), against setup.json and,
+    # in a run older than setup.json, against the checkpoint
+    words = ["config.yaml was changed after the run", "evolution.steps is 21 there, 20 in the run"]
+    _refused(env, work, run, [*words, "setup.json's"])
+    (run / "setup.json").unlink()
+    _refused(env, work, run, [*words, "checkpoint.npz's"])
 
 
 def test_checkpoint_with_wrong_shapes_is_refused(stopped, env, work):
