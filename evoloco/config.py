@@ -1,9 +1,12 @@
 """Configuration: frozen pydantic models loaded from YAML and validated on load.
 
-A config file has up to six top-level sections, each optional (missing keys keep their defaults;
+A config file has up to seven top-level sections, each optional (missing keys keep their defaults;
 a section left empty, which YAML reads as null, counts as missing: its keys come from the base):
 
-    creature:   fields of evoloco.creature.QuadrupedSpec (morphology and physics options)
+    creature:   fields of evoloco.creature.QuadrupedSpec (morphology and simulation options)
+    physics:    fields of evoloco.physics.Settings (impl, deterministic, threads: which backend
+                simulates the creature, and how; creature.impl and creature.deterministic, their
+                names before, still load, with a notice)
     evolution:  population, generations, steps, num_hidden
     study:      seeds, architectures, algorithms (the experiments run side by side)
     algorithms: {name: {option: value}} fields of evoloco.algorithms.lookup(name).options
@@ -44,6 +47,7 @@ import json
 import math
 import os
 import re
+import sys
 import types
 import typing
 from collections.abc import Iterable
@@ -57,9 +61,14 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator
 from evoloco.algorithms import ALGORITHMS, EVOSAX_PREFIX, THESIS_ALGORITHMS, lookup
 from evoloco.controllers import ARCHITECTURES
 from evoloco.creature import QuadrupedSpec
+from evoloco.physics import Settings
 
 DEFAULT_ALGORITHMS = THESIS_ALGORITHMS
-SECTIONS = ("creature", "evolution", "study", "algorithms", "run")
+SECTIONS = ("creature", "physics", "evolution", "study", "algorithms", "run")
+# keys that moved (issue 38): their old place -> their section now, the same name
+MOVED = {("creature", "impl"): "physics", ("creature", "deterministic"): "physics"}
+# what experiment_hash leaves out of the physics section: it changes no bit of the results
+UNHASHED_PHYSICS = ("threads",)
 NUM_OBJECTIVES = 2  # the study's objectives: -f1 (distance) and f2 (hidden units used)
 NAME_MAX = 255  # bytes in one file name (Linux, macOS)
 INT32 = 2**31  # integers that end up as int32 values on the device stay below this
@@ -204,6 +213,7 @@ class Config(BaseModel):
     model_config = STRICT
 
     creature: QuadrupedSpec = QuadrupedSpec()
+    physics: Settings = Settings()
     evolution: EvolutionConfig = EvolutionConfig()
     study: StudyConfig = StudyConfig()
     algorithms: dict[str, dict[str, Any]] = {}
@@ -420,8 +430,40 @@ def _check_factories(config: Config) -> None:
             ) from None
 
 
+@functools.cache
+def notice(message: str) -> None:
+    """'evoloco: MESSAGE' on stderr, once per process (a config is read more than once)."""
+    sys.stderr.write(f"evoloco: {message}\n")
+
+
+def moved_keys(data: dict[str, Any], quiet: bool = False) -> dict[str, Any]:
+    """`data` (plain config sections) with the keys of MOVED at their new place, a one-line
+    notice for each (unless `quiet`); a key given at both places with two values is refused."""
+    old = data.get("creature")
+    if not isinstance(old, dict) or not any((("creature", k) in MOVED) for k in old):
+        return data
+    data = {**data, "creature": dict(old)}
+    for (section, key), new in MOVED.items():
+        if key not in data[section]:
+            continue
+        value = data[section].pop(key)
+        given = data.get(new)
+        target = dict(given) if isinstance(given, dict) else {}
+        if key in target and target[key] != value:
+            raise ConfigError(
+                f"{section}.{key} is the old name of {new}.{key}, and the two differ "
+                f"({_show(value)}, {_show(target[key])}): give {new}.{key} alone"
+            )
+        target[key] = value
+        data[new] = target
+        if not quiet:
+            notice(f"{section}.{key} is now {new}.{key}: read as {new}.{key}={_show(value)}")
+    return data
+
+
 def _from_dict(data: dict[str, Any]) -> Config:
     """Validate plain YAML data (no sweep) into a Config."""
+    data = moved_keys(data)
     for key in data:
         if key not in SECTIONS:
             raise _unknown(
@@ -884,21 +926,43 @@ def _hash(data: dict[str, Any]) -> str:
     return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()
 
 
-def config_hash(config: Config) -> str:
-    """sha256 of everything that determines the results (all sections but `run`)."""
+def results_dict(config: Config) -> dict[str, Any]:
+    """Everything that determines the results, as plain values: all sections but `run` and the
+    physics keys of UNHASHED_PHYSICS."""
     d = to_dict(config)
     d.pop("run")
+    for key in UNHASHED_PHYSICS:
+        d["physics"].pop(key)
+    return d
+
+
+def _hashed(d: dict[str, Any]) -> str:
+    """The hash of a results_dict, with the keys of MOVED at their old places, where every run
+    before issue 38 hashed them: an older run's checkpoint matches its config.yaml still."""
+    d = {**d, **{k: dict(v) for k, v in d.items() if isinstance(v, dict)}}
+    for (section, key), new in MOVED.items():
+        d[section][key] = d[new].pop(key)
+    if not d["physics"]:
+        d.pop("physics")
     return _hash(d)
+
+
+def config_hash(config: Config) -> str:
+    """sha256 of everything that determines the results (results_dict)."""
+    return _hashed(results_dict(config))
+
+
+def experiment_dict(config: Config) -> dict[str, Any]:
+    """What experiment_hash covers: results_dict less evolution.generations (keys come from
+    (seed, generation), so a run's first G generations do not depend on how many follow)."""
+    d = results_dict(config)
+    d["evolution"].pop("generations")
+    return d
 
 
 def experiment_hash(config: Config) -> str:
-    """sha256 of everything that determines each generation's results: config_hash's less
-    evolution.generations (keys come from (seed, generation), so a run's first G generations do
-    not depend on how many follow)."""
-    d = to_dict(config)
-    d.pop("run")
-    d["evolution"].pop("generations")
-    return _hash(d)
+    """sha256 of everything that determines each generation's results (experiment_dict)."""
+    return _hashed(experiment_dict(config))
 
 
 def replace(config: Config, **sections: dict[str, Any]) -> Config:

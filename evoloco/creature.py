@@ -37,9 +37,6 @@ LEG_SIGNS = {"BL": (-1, 1), "FL": (1, 1), "BR": (-1, -1), "FR": (1, -1)}  # (x s
 INTEGRATORS = ("euler", "implicit", "implicitfast", "rk4")
 SOLVERS = ("newton", "cg", "pgs")
 CONES = ("pyramidal", "elliptic")
-IMPLS = ("auto", "c", "jax", "warp", "rollout")  # evoloco.physics.BACKENDS, and "auto"
-# MuJoCo Warp's opt.deterministic (DeterminismType) by name; a setting joins names with "+"
-DETERMINISM = ("none", "contacts", "constraint", "atomics", "all")
 _MJCF_NAMES = {
     "euler": "Euler",
     "implicit": "implicit",
@@ -60,7 +57,8 @@ def limb_name(code: str) -> str:
 
 @dataclasses.dataclass(frozen=True)
 class QuadrupedSpec:
-    """Morphology and physics options of the quadruped. Defaults follow SPEC section 1."""
+    """Morphology and simulation options of the quadruped. Defaults follow SPEC section 1. Which
+    backend simulates it, and how, is evoloco.physics.Settings (a config's `physics:`)."""
 
     # morphology (chapter 3.2)
     torso_size: tuple[float, float, float] = (0.04, 0.02, 0.01)  # full extents, m
@@ -90,20 +88,6 @@ class QuadrupedSpec:
     ls_iterations: int = 10
     tolerance: float = 1e-8
     cone: str = "pyramidal"
-    # physics backend (evoloco.physics): "c" (plain MuJoCo through a host callback,
-    # evoloco.mujoco_c: the CPU), "jax" (MJX, anywhere), "warp" (MJX-Warp: NVIDIA GPUs; the CPU
-    # too, slowly), "rollout" (MuJoCo's own mujoco.rollout through a host callback: the CPU) or
-    # "auto" (physics.resolve_impl: C on the CPU, Warp on an NVIDIA GPU where warp-lang is
-    # installed, 7x faster there on the thesis design, benchmarks/results/loop_*_h200.json; JAX
-    # elsewhere)
-    impl: str = "auto"
-    # MuJoCo Warp's deterministic execution (impl "warp"; C and MJX-JAX are deterministic
-    # already): "none", "all", or any of "contacts" (contacts in a stable geometric order),
-    # "constraint" (constraint rows in a canonical order), "atomics" (float reductions that do not
-    # depend on the launch) joined by "+", e.g. "contacts+constraint".
-    # physics.mjx_warp.determinism_flags maps it to opt.deterministic; its cost and effect on a
-    # GPU: benchmarks/NOTES.md (issue 28)
-    deterministic: str = "none"
 
     def __post_init__(self):
         positive = (
@@ -127,16 +111,9 @@ class QuadrupedSpec:
             ("integrator", INTEGRATORS),
             ("solver", SOLVERS),
             ("cone", CONES),
-            ("impl", IMPLS),
         ):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{name} must be one of {allowed}, got {getattr(self, name)!r}")
-        parts = self.deterministic.split("+") if isinstance(self.deterministic, str) else [None]
-        if any(p not in DETERMINISM for p in parts) or (len(parts) > 1 and "none" in parts):
-            raise ValueError(
-                f"deterministic must be one of {DETERMINISM} or names joined by '+' (e.g. "
-                f"'contacts+constraint'), got {self.deterministic!r}"
-            )
 
     @property
     def control_dt(self) -> float:

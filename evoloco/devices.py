@@ -25,7 +25,7 @@ import numpy as np
 from jax.experimental import multihost_utils
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from evoloco import creature, rollout
+from evoloco import physics, rollout
 from evoloco.genome import Genome
 
 AXIS = "pop"
@@ -121,26 +121,25 @@ def place(tree, mesh: Mesh):
     return jax.tree.map(lambda x: x if ready(x) else jax.device_put(np.asarray(x), sharding), tree)
 
 
-@functools.partial(jax.jit, static_argnums=(3, 4, 5))
-def _episode_batches(phys, population, arch, steps, spec, max_batch):
+@functools.partial(jax.jit, static_argnums=(3, 4))
+def _episode_batches(engine, population, arch, steps, max_batch):
     """rollout.episode_batches under its own jit: traced once for every program of a study that
     simulates the same shapes (generation 0 and the chunks), not once per program."""
-    return rollout.episode_batches(phys, population, arch, steps, spec, max_batch)
+    return rollout.episode_batches(engine, population, arch, steps, max_batch)
 
 
 def evaluate_flat(
-    phys: rollout.Physics,
+    engine: physics.Engine,
     population: Genome,
     arch: jax.Array,
     steps: int,
-    spec: creature.QuadrupedSpec,
     max_batch: int | None,
     mesh: Mesh,
 ) -> rollout.Fitness:
     """Fitness of a flat population (N, ...) sharded over `mesh`, `max_batch` per device at a time.
 
-    Called inside a jit over `mesh`. `phys` must hold one device's batch for impl="warp":
-    `rollout.physics(spec, rollout.batch_size(shard_size(N, mesh.size), max_batch))`. The
+    Called inside a jit over `mesh`. Where its home holds the batch (impl "warp") the engine
+    must hold one device's batch, `rollout.batch_size(shard_size(N, mesh.size), max_batch)`. The
     population is padded by repeating its last individual; every device simulates a contiguous
     shard; the results (N,) come back replicated.
     """
@@ -150,8 +149,8 @@ def evaluate_flat(
     def padded(x):
         return jnp.concatenate([x, jnp.repeat(x[-1:], pad, axis=0)]) if pad else x
 
-    def shard(phys, population, arch):
-        return _episode_batches(phys, population, arch, steps, spec, max_batch)
+    def shard(engine, population, arch):
+        return _episode_batches(engine, population, arch, steps, max_batch)
 
     by_device = jax.shard_map(
         shard,
@@ -169,7 +168,7 @@ def evaluate_flat(
         return jax.lax.with_sharding_constraint(padded(x), everywhere)
 
     population, arch = jax.tree.map(padded_everywhere, (population, arch))
-    fit = by_device(phys, population, arch)
+    fit = by_device(engine, population, arch)
     return jax.tree.map(lambda x: jax.lax.with_sharding_constraint(x[:n], everywhere), fit)
 
 

@@ -7,9 +7,9 @@ On the CPU, XLA's backend optimisation level (LLVM's) is lowered (benchmarks/NOT
 time"): with MJX physics, a program that simulates many creature-steps in a run (generation 0, the
 chunks of generations) compiles at level 1, about a third faster than the default and its code as
 fast; one that simulates few (BRIEF_WORK or fewer: the report's replay, a short study) at level 0,
-3-4x faster, its code 2x slower. With the physics in C (impl "c", the CPU's default) every
-program compiles at level 0: what XLA compiles (controllers, algorithms) is a small share of the
-work. The level changes rounding, so results are bit for bit those of the
+3-4x faster, its code 2x slower. With the physics on the host (impl "c", the CPU's default, and
+"rollout") every program compiles at level 0: what XLA compiles (controllers, algorithms) is a
+small share of the work. The level changes rounding, so results are bit for bit those of the
 same level only; an XLA_FLAGS that sets --xla_backend_optimization_level wins.
 """
 
@@ -38,15 +38,15 @@ BRIEF_WORK = 20_000
 HOST_NOTE = ", not cached: it calls C MuJoCo on the host (JAX caches no such program)"
 
 
-def cpu_options(creature_steps: int, impl: str) -> dict[str, Any] | None:
+def cpu_options(creature_steps: int, engine: physics.Engine) -> dict[str, Any] | None:
     """Compile options for a program that will simulate `creature_steps` (creatures x control
-    steps, over all its calls in this run) with physics implementation `impl`: XLA's
-    optimisation level on the CPU, BRIEF_LEVEL up to BRIEF_WORK or where the physics runs in C
-    (impl "c": XLA compiles only the controllers and the algorithms), else LONG_LEVEL; None on
-    other backends or where XLA_FLAGS sets the level."""
+    steps, over all its calls in this run) with `engine`: XLA's optimisation level on the CPU,
+    BRIEF_LEVEL up to BRIEF_WORK or where the physics runs on the host (impl "c": XLA compiles
+    only the controllers and the algorithms), else LONG_LEVEL; None on other backends or where
+    XLA_FLAGS sets the level."""
     if jax.default_backend() != "cpu" or LEVEL in os.environ.get("XLA_FLAGS", ""):
         return None
-    brief = physics.backend(impl).calls_host or creature_steps <= BRIEF_WORK
+    brief = engine.backend.calls_host or creature_steps <= BRIEF_WORK
     return {LEVEL: BRIEF_LEVEL if brief else LONG_LEVEL}
 
 

@@ -140,7 +140,6 @@ REPLAY_RTOL = 1e-5  # replayed and recorded f1 within this relative difference c
 def replay_sentence(res: RunResults, replayed: np.ndarray) -> str:
     """How far the replayed best f1 (A, T, S) are from the recorded ones, in one sentence."""
     recorded = np.asarray(res.final_best(), np.float64)
-    impl = rollout.resolve_impl(res.config.creature.impl)
     diff = np.abs(replayed - recorded) / np.maximum(np.abs(recorded), 1e-12)
     differ = ~np.isclose(replayed, recorded, rtol=REPLAY_RTOL, atol=1e-9)
     if not differ.any():
@@ -154,7 +153,7 @@ def replay_sentence(res: RunResults, replayed: np.ndarray) -> str:
         f"recorded f1 (largest: {res.algorithms[a]} {res.architectures[t]} seed {res.seeds[s]}, "
         f"recorded {recorded[a, t, s]:.5f} m, replayed {replayed[a, t, s]:.5f} m, "
         f"{100 * diff[a, t, s]:.2g}%); every value is in {REPLAYED}. "
-        f"{physics.backend(impl).replay_note}"
+        f"{_engine(res).backend.replay_note}"
     )
 
 
@@ -472,28 +471,31 @@ def _simulate(res: RunResults, index: tuple[int, int, int]) -> rollout.Trajector
     g = Genome(*(jnp.asarray(res.best[k][a, t, s]) for k in Genome._fields))
     rollout.check_genomes(g, batched=False)
     arch = jnp.asarray(int(controllers.NNType[f"TYPE{res.architectures[t][-1]}"]), jnp.int32)
-    spec = rollout.concrete(res.config.creature)
-    phys = rollout.physics(spec, 1)
+    engine = _engine(res)
     shapes = tuple((x.shape, x.dtype.name) for x in g)
     replays = res.final_best().size  # every experiment's best, replayed by one program
-    return _replay_program(spec, res.config.evolution.steps, shapes, replays)(phys, g, arch)
+    return _replay_program(engine, res.config.evolution.steps, shapes, replays)(engine, g, arch)
+
+
+def _engine(res: RunResults) -> physics.Engine:
+    """The run's physics for one world (rollout.engine: prepared once per report)."""
+    return rollout.engine(res.config.creature, res.config.physics, 1)
 
 
 @functools.lru_cache(maxsize=4)
 def _replay_program(
-    spec: Any, steps: int, genome_shapes: tuple, replays: int
+    engine: physics.Engine, steps: int, genome_shapes: tuple, replays: int
 ) -> jax.stages.Compiled:
     """rollout.trajectory compiled for one genome of `genome_shapes` ((shape, dtype) per field),
     to be called `replays` times (its compile options: programs.cpu_options)."""
-    phys = rollout.physics(spec, 1)
     g = Genome(*(jax.ShapeDtypeStruct(shape, dtype) for shape, dtype in genome_shapes))
     arch = jax.ShapeDtypeStruct((), jnp.int32)
     return programs.compile_program(
         "the replay",
         f"1 creature x {steps} steps, recorded",
-        lambda: rollout.trajectory.lower(phys, g, arch, steps, spec),
-        programs.cpu_options(replays * steps, spec.impl),
-        calls_host=physics.backend(spec.impl).calls_host,
+        lambda: rollout.trajectory.lower(engine, g, arch, steps),
+        programs.cpu_options(replays * steps, engine),
+        calls_host=engine.backend.calls_host,
     )
 
 

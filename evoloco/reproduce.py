@@ -785,10 +785,10 @@ BY_DESIGN = (
         "physics engine",
         "Vortex (CM Labs 2002), one creature at a time (§3.1)",
         lambda c: (
-            f"MuJoCo, implementation {c.creature.impl} (c: plain C on the CPU; jax, "
+            f"MuJoCo, implementation {c.physics.impl} (c: plain C on the CPU; jax, "
             "warp: MJX), every creature of a study at once"
         ),
-        "`creature.impl`; evoloco/creature.py builds the model",
+        "`physics.impl`; evoloco/creature.py builds the model",
     ),
     (
         "evaluation period",

@@ -8,39 +8,24 @@ from the model's "home" keyframe. A world whose state or command goes non-finite
 backend flags bad) is frozen at its last finite state, flagged `failed`, and given the worst f1
 (distance 0).
 
-`simulate` and `evaluate` take physics options as QuadrupedSpec field names and look the compiled
-model up in a cache; `episode_batch` is the pure core that takes an explicit `Physics` (the
-device model, None for the host backends, and the home state), for use inside one's own jitted
-programs.
+`simulate` and `evaluate` take physics options as keywords (QuadrupedSpec and physics.Settings
+field names) and keep the Engine they prepare (`engine`); `episode_batch` and `trajectory` are
+the pure cores that take an explicit `physics.Engine` (physics.prepare), for use inside one's own
+jitted programs.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import functools
-from typing import TYPE_CHECKING, NamedTuple
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
-import mujoco
 import numpy as np
 
-from evoloco import controllers, creature, mujoco_c
-from evoloco import physics as backends
+from evoloco import controllers, creature, physics
 from evoloco.genome import Genome, num_active_hidden
-
-# the names tests, benchmarks and notebooks reach through rollout, at home in evoloco.physics
-from evoloco.physics import Physics as Physics
-from evoloco.physics import mj_model as mj_model
-from evoloco.physics import resolve_impl as resolve_impl
-from evoloco.physics.mjx_jax import mjx as _mjx  # noqa: F401 (mujoco.mjx on first use)
-from evoloco.physics.mjx_warp import determinism_flags as determinism_flags
-from evoloco.physics.mjx_warp import warp_steps as warp_steps
-from evoloco.physics.mjx_warp import with_determinism as with_determinism
-
-if TYPE_CHECKING:
-    from mujoco import mjx
-
 
 NUM_SENSORS = 12
 
@@ -61,53 +46,40 @@ class Fitness(NamedTuple):
     failed: jax.Array  # (N,) bool: the simulation went non-finite
 
 
-def spec_from_options(**physics_options) -> creature.QuadrupedSpec:
-    """QuadrupedSpec with the given fields replaced and its `impl` resolved (`resolve_impl`);
-    unknown names raise TypeError."""
-    names = {f.name for f in dataclasses.fields(creature.QuadrupedSpec)}
-    unknown = sorted(set(physics_options) - names)
+SPEC_FIELDS = tuple(f.name for f in dataclasses.fields(creature.QuadrupedSpec))
+SETTINGS_FIELDS = tuple(f.name for f in dataclasses.fields(physics.Settings))
+
+
+def options(**physics_options) -> tuple[creature.QuadrupedSpec, physics.Settings]:
+    """The QuadrupedSpec and physics.Settings of keyword options (their field names, e.g.
+    substeps=2, impl="c"), defaults elsewhere; unknown names raise TypeError."""
+    unknown = sorted(set(physics_options) - {*SPEC_FIELDS, *SETTINGS_FIELDS})
     if unknown:
-        raise TypeError(f"unknown physics options {unknown}; allowed: {sorted(names)}")
-    return concrete(dataclasses.replace(creature.QuadrupedSpec(), **physics_options))
-
-
-def concrete(spec: creature.QuadrupedSpec) -> creature.QuadrupedSpec:
-    """`spec` with impl "auto" replaced by the implementation it stands for on this machine."""
-    impl = resolve_impl(spec.impl)
-    return spec if impl == spec.impl else dataclasses.replace(spec, impl=impl)
+        raise TypeError(
+            f"unknown physics options {unknown}; allowed: {sorted(SPEC_FIELDS + SETTINGS_FIELDS)}"
+        )
+    spec = {k: v for k, v in physics_options.items() if k in SPEC_FIELDS}
+    settings = {k: v for k, v in physics_options.items() if k in SETTINGS_FIELDS}
+    return creature.QuadrupedSpec(**spec), physics.Settings(**settings)
 
 
 @functools.lru_cache(maxsize=16)
-def _physics(spec: creature.QuadrupedSpec, batch: int | None) -> Physics:
-    b = backends.backend(spec.impl)
-    m = mj_model(spec)
-    model = b.model(spec, m)
-    return Physics(model, b.home(m, model, batch))
+def engine(
+    spec: creature.QuadrupedSpec, settings: physics.Settings, batch: int | None = None
+) -> physics.Engine:
+    """physics.prepare(spec, settings, batch), kept: `evaluate` and `simulate` called again with
+    the same options reuse the Engine, and so their compiled programs."""
+    return physics.prepare(spec, settings, batch)
 
 
-def physics(spec: creature.QuadrupedSpec, batch: int | None = None) -> Physics:
-    """Cached device model and home state of `spec`'s backend, for batches of `batch` worlds (used
-    where the backend's home holds the batch: Backend.home_axis); `spec.impl` must be concrete
-    (`concrete`)."""
-    return _physics(spec, batch if backends.backend(spec.impl).home_axis is not None else None)
-
-
-physics.cache_clear = _physics.cache_clear  # the benchmarks free each batch size's worlds
-
-
-def home_state(m: mujoco.MjModel, model, impl: str, batch: int | None = None):
-    """The home state of backend `impl` for device model `model`: one world, or `batch` worlds
-    where the backend's home holds the batch."""
-    return backends.backend(impl).home(m, model, batch)
-
-
-def sense(d: mjx.Data | mujoco_c.World, qpos_index: np.ndarray) -> jax.Array:
-    """The 12 controller inputs of one world: joint angles x1..x8, binary touch x9..x12."""
+def sense(d: Any, qpos_index: np.ndarray) -> jax.Array:
+    """The 12 controller inputs of one world (a backend's World: mjx.Data, mujoco_c.World):
+    joint angles x1..x8, binary touch x9..x12."""
     touch = (d.sensordata[8:NUM_SENSORS] > 0).astype(jnp.float32)
     return jnp.concatenate([d.qpos[qpos_index], touch])
 
 
-def _finite(d: mjx.Data) -> jax.Array:
+def _finite(d: Any) -> jax.Array:
     return jnp.isfinite(d.qpos).all() & jnp.isfinite(d.qvel).all()
 
 
@@ -117,14 +89,15 @@ def _episode(
     g: Genome,
     arch: jax.Array,
     steps: int,
-    spec: creature.QuadrupedSpec,
+    engine: physics.Engine,
     qpos_index: np.ndarray,
     record: bool,
 ):
-    """One world's episode on the spec's backend; vmapped by callers. Returns (final carry,
-    per-step records or None)."""
+    """One world's episode on the engine's backend (its static part: `model` and `home` come
+    explicitly, for vmap's in_axes); vmapped by callers. Returns (final carry, per-step records
+    or None)."""
     num_hidden = g.rho.shape[-1]
-    backend = backends.backend(spec.impl)
+    backend, spec = engine.backend, engine.spec
 
     def control_step(carry, _):
         d, context, failed = carry
@@ -142,29 +115,27 @@ def _episode(
     return jax.lax.scan(control_step, carry0, None, length=steps)
 
 
-def _episode_of(spec: creature.QuadrupedSpec, steps: int, record: bool):
-    """`_episode` with the spec's static settings bound: (model, home, genome, arch) -> ..."""
+def _episode_of(engine: physics.Engine, steps: int, record: bool):
+    """`_episode` with the engine's static settings bound: (model, home, genome, arch) -> ..."""
     return functools.partial(
-        _episode,
-        steps=steps,
-        spec=spec,
-        qpos_index=creature.joint_qpos_indices(mj_model(spec)),
-        record=record,
+        _episode, steps=steps, engine=engine, qpos_index=engine.qpos_index, record=record
     )
 
 
 def episode_batch(
-    phys: Physics,
-    population: Genome,
-    arch: jax.Array,
-    steps: int,
-    spec: creature.QuadrupedSpec,
+    engine: physics.Engine, population: Genome, arch: jax.Array, steps: int
 ) -> Fitness:
-    """Pure core of `evaluate`: population with leading axis N, arch (N,) int32 -> Fitness."""
+    """Pure core of `evaluate`: population with leading axis N, arch (N,) int32 -> Fitness.
+    Where the engine's home holds the batch (impl "warp"), it must hold N worlds."""
     n = population.rho.shape[0]
-    run = _episode_of(spec, steps, record=False)
-    home_axis = backends.backend(spec.impl).home_axis
-    (d_end, _, failed), _ = jax.vmap(run, in_axes=(None, home_axis, 0, 0))(
+    if engine.batch is not None and engine.batch != n:
+        raise ValueError(
+            f"this {engine.impl} engine holds {engine.batch} worlds, the batch has {n}: prepare "
+            "it for the batch (physics.prepare(spec, settings, batch))"
+        )
+    phys = engine.physics
+    run = _episode_of(engine, steps, record=False)
+    (d_end, _, failed), _ = jax.vmap(run, in_axes=(None, engine.backend.home_axis, 0, 0))(
         phys.model, phys.home, population, jnp.broadcast_to(arch, (n,))
     )
     start_xy = phys.home.qpos[..., :2]
@@ -186,11 +157,10 @@ def default_max_batch() -> int | None:
 
 
 def episode_batches(
-    phys: Physics,
+    engine: physics.Engine,
     population: Genome,
     arch: jax.Array,
     steps: int,
-    spec: creature.QuadrupedSpec,
     max_batch: int | None,
 ) -> Fitness:
     """`episode_batch` for a population of any size N, at most `max_batch` creatures at a time.
@@ -198,12 +168,12 @@ def episode_batches(
     Above `max_batch` the population goes through a lax.map over batches inside the caller's
     program (memory in flight: one batch); the last batch is padded by repeating the last
     individual, and the padding is dropped. Where the backend's home holds the batch (impl
-    "warp"), `phys` must hold min(N, max_batch) worlds (`physics(spec, batch_size(N, max_batch))`).
+    "warp"), the engine must hold min(N, max_batch) worlds (`batch_size(N, max_batch)`).
     """
     n = population.rho.shape[0]
     size = batch_size(n, max_batch)
     if size == n:
-        return episode_batch(phys, population, arch, steps, spec)
+        return episode_batch(engine, population, arch, steps)
     num = -(-n // size)
     pad = num * size - n
 
@@ -212,7 +182,7 @@ def episode_batches(
         return x.reshape((num, size) + x.shape[1:])
 
     batches = jax.tree.map(split, (population, arch))
-    fit = jax.lax.map(lambda b: episode_batch(phys, b[0], b[1], steps, spec), batches)
+    fit = jax.lax.map(lambda b: episode_batch(engine, b[0], b[1], steps), batches)
     return jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:])[:n], fit)
 
 
@@ -302,7 +272,8 @@ def evaluate(
       steps: control steps per episode, >= 1.
       max_batch: most creatures simulated at once; a larger population goes through in batches
         inside one compiled program. None: `default_max_batch()`.
-      **physics_options: QuadrupedSpec fields (timestep, substeps, iterations, impl, ...).
+      **physics_options: QuadrupedSpec and physics.Settings fields (timestep, substeps,
+        iterations, impl, deterministic, threads, ...).
     Returns:
       Fitness(distance (N,), hidden (N,), failed (N,)).
     Raises:
@@ -312,7 +283,7 @@ def evaluate(
         hidden units.
       TypeError: an unknown physics option.
     """
-    spec = spec_from_options(**physics_options)
+    spec, settings = options(**physics_options)
     steps = check_steps(steps)
     check_genomes(population, batched=True)
     arch = check_arch(arch)
@@ -321,38 +292,36 @@ def evaluate(
         raise ValueError(f"arch must be a scalar or have shape ({n},), got {arch.shape}")
     max_batch = default_max_batch() if max_batch is None else max_batch
     size = batch_size(n, max_batch)
-    phys = physics(spec, size)
     arch = jnp.broadcast_to(arch, (n,))
-    return _evaluate_jit(phys, population, arch, steps, spec, size)
+    return evaluate_jit(engine(spec, settings, size), population, arch, steps, size)
 
 
-@functools.partial(jax.jit, static_argnums=(3, 4, 5))
-def _evaluate_jit(phys, population, arch, steps, spec, max_batch):
-    return episode_batches(phys, population, arch, steps, spec, max_batch)
+evaluate_jit = jax.jit(episode_batches, static_argnums=(3, 4))
+"""`episode_batches` jitted: (engine, population, arch, steps, max_batch) -> Fitness."""
 
 
 def simulate(g: Genome, arch, steps: int = 500, **physics_options) -> Trajectory:
     """Trajectory of one genome (no leading axis) under architecture `arch` (a code 0..3 or a
     name); checks its arguments as `evaluate` does (arch must be a scalar here)."""
-    spec = spec_from_options(**physics_options)
+    spec, settings = options(**physics_options)
     steps = check_steps(steps)
     check_genomes(g, batched=False)
     arch = check_arch(arch)
     if arch.ndim:
         raise ValueError(f"simulate takes one architecture (a scalar), got shape {arch.shape}")
-    phys = physics(spec, 1)
-    return trajectory(phys, g, arch, steps, spec)
+    return trajectory(engine(spec, settings, 1), g, arch, steps)
 
 
-@functools.partial(jax.jit, static_argnums=(3, 4))
-def trajectory(phys, g, arch, steps, spec):
-    """Jitted core of `simulate` with an explicit Physics (e.g. a modified home state)."""
-    qpos_index = creature.joint_qpos_indices(mj_model(spec))
+@functools.partial(jax.jit, static_argnums=3)
+def trajectory(engine: physics.Engine, g: Genome, arch: jax.Array, steps: int) -> Trajectory:
+    """Jitted core of `simulate` with an explicit Engine (e.g. one with a modified home state,
+    dataclasses.replace(engine, physics=...)); a home that holds the batch holds one world."""
+    phys, qpos_index = engine.physics, engine.qpos_index
     add = lambda x: x[None]  # noqa: E731
     # a home that holds the batch (impl warp) holds a batch of one world already
-    one = backends.backend(spec.impl).home_axis is None
+    one = engine.backend.home_axis is None
     home = jax.tree.map(add, phys.home) if one else phys.home
-    run = _episode_of(spec, steps, record=True)
+    run = _episode_of(engine, steps, record=True)
     (_, _, failed), (qpos, sensors, ctrl) = jax.vmap(run, in_axes=(None, 0, 0, 0))(
         phys.model, home, jax.tree.map(add, g), arch[None]
     )

@@ -386,10 +386,7 @@ def save_checkpoint(
 
 def _experiment(config: Config) -> dict[str, Any]:
     """What experiment_hash covers, as plain values."""
-    d = config_mod.to_dict(config)
-    d.pop("run")
-    d["evolution"].pop("generations")
-    return d
+    return config_mod.experiment_dict(config)
 
 
 def _flat(d: Any, prefix: str = "") -> dict[str, Any]:
@@ -412,7 +409,9 @@ def check_config_unchanged(run_dir: Path, config: Config) -> None:
     given = config_mod.experiment_hash(config)
     if stored == given:
         return
-    was, now = _flat(meta.get("config") or {}), _flat(_experiment(config))
+    # a checkpoint from before issue 38 names the physics keys at their old places
+    was = _flat(config_mod.moved_keys(meta.get("config") or {}, quiet=True))
+    now = _flat(_experiment(config))
     changed = [k for k in sorted(set(was) | set(now)) if was.get(k) != now.get(k)]
     what = (
         f": {changed[0]} is {now.get(changed[0])!r} there, {was.get(changed[0])!r} in the run"

@@ -119,13 +119,13 @@ def versions() -> dict[str, Any]:
     return out
 
 
-def check_physics_versions(recorded: dict[str, Any], impl: str) -> list[str]:
-    """The library versions a run's physics (`impl`) depends on, as `recorded` in its
+def check_physics_versions(recorded: dict[str, Any], engine: physics.Engine) -> list[str]:
+    """The library versions a run's physics (`engine`) depends on, as `recorded` in its
     versions.json, against this machine's: RunError where a major or minor version differs (the
     run would go on under other physics), the warnings to log where only a patch version does.
     A library the record lacks (an older run directory) is not checked."""
-    now, warnings = versions(), []
-    for dist in physics.backend(impl).libraries:
+    now, warnings, impl = versions(), [], engine.impl
+    for dist in engine.backend.libraries:
         then, here = recorded.get(dist), now.get(dist)
         if then is None or then == here:
             continue
@@ -374,11 +374,10 @@ def run(
     except ValueError as err:
         raise config_mod.ConfigError(str(err)) from None
     if not devices.is_primary():
+        engine = study_mod.prepare(config, config.run.max_batch, on)
         if not resume:
-            config = config_mod.replace(
-                config, creature={"impl": rollout.resolve_impl(config.creature.impl)}
-            )
-        _follow(config, on)
+            config = config_mod.replace(config, physics={"impl": engine.impl})
+        _follow(config, engine, on)
         return Path(run_dir) if run_dir is not None else Path(config.run.out_dir)
     log(devices.describe(on))
     if resume:
@@ -390,33 +389,37 @@ def run(
         rundir.check_writable(run_dir)  # before compiling, as a corrupt metrics log:
         rundir.read_metrics(run_dir)
         with rundir.lock(run_dir):
-            return _run(config, run_dir, resume, stop, on)
-    # a run records the implementation "auto" chose here, so that its resume anywhere runs the
-    # same physics (or says why it cannot)
-    config = config_mod.replace(
-        config, creature={"impl": rollout.resolve_impl(config.creature.impl)}
-    )
+            engine = study_mod.prepare(config, config.run.max_batch, on)
+            return _run(config, engine, run_dir, resume, stop, on)
+    # the physics, resolved and built once; a run records the implementation "auto" chose here,
+    # so that its resume anywhere runs the same physics (or says why it cannot)
+    engine = study_mod.prepare(config, config.run.max_batch, on)
+    config = config_mod.replace(config, physics={"impl": engine.impl})
     # a named run's directory is refused now if it exists; an unnamed one takes its timestamp
     # when it is made (rundir.create), so that runs started together get one each
     named = run_dir is not None or config.run.name
     path = (Path(run_dir) if run_dir is not None else rundir.new_run_dir(config)) if named else None
     rundir.check_writable(path or Path(config.run.out_dir))  # before compiling
     check_memory({}, config, config.run.max_batch, before=True)
-    return _run(config, path, resume, stop, on)
+    return _run(config, engine, path, resume, stop, on)
 
 
 def _run(
-    config: Config, run_dir: Path | None, resume: bool, stop: StopRequest | None, on: tuple
+    config: Config,
+    engine: physics.Engine,
+    run_dir: Path | None,
+    resume: bool,
+    stop: StopRequest | None,
+    on: tuple,
 ) -> Path:
     own_signals = stop is None
     stop = stop or StopRequest()
-    study = study_mod.make_study(config, max_batch=config.run.max_batch, on=on)
+    study = study_mod.make_study(config, max_batch=config.run.max_batch, on=on, engine=engine)
     abstract = jax.eval_shape(study.init)
     history: dict[str, np.ndarray] = {}
     state = None
     if resume:
-        impl = rollout.resolve_impl(config.creature.impl)
-        for warning in check_physics_versions(rundir.load_versions(run_dir), impl):
+        for warning in check_physics_versions(rundir.load_versions(run_dir), engine):
             log(f"warning: {warning}")
     if resume and (run_dir / rundir.CHECKPOINT).exists():
         state, history = rundir.load_checkpoint(run_dir / rundir.CHECKPOINT, abstract, config)
@@ -441,8 +444,8 @@ def _run(
         f"{len(s.seeds)} seed(s) x {e.population} genomes, {e.steps} steps"
     )
     episodes = f"{creatures} creatures x {e.steps} steps"
-    options = _compile_options(config, plan)
-    calls_host = physics.backend(rollout.resolve_impl(config.creature.impl)).calls_host
+    options = _compile_options(config, engine, plan)
+    calls_host = engine.backend.calls_host
     todo = []
     if state is None:
         todo.append(
@@ -487,15 +490,16 @@ def _run(
         return _chunks(config, run_dir, study, compiled, state, history, plan, stop, own_signals)
 
 
-def _compile_options(config: Config, plan: list[int]) -> dict[int, Any]:
+def _compile_options(config: Config, engine: physics.Engine, plan: list[int]) -> dict[int, Any]:
     """{0: generation 0's, n: the n-generation chunk's} compile options, by the creature-steps
     each simulates in this invocation (programs.cpu_options)."""
     e, s = config.evolution, config.study
     experiments = len(s.algorithms) * len(s.architectures) * len(s.seeds)
     per_generation = experiments * e.population * e.steps
-    impl = rollout.resolve_impl(config.creature.impl)
-    options = {n: programs.cpu_options(per_generation * n * plan.count(n), impl) for n in set(plan)}
-    return {**options, 0: programs.cpu_options(per_generation, impl)}
+    options = {
+        n: programs.cpu_options(per_generation * n * plan.count(n), engine) for n in set(plan)
+    }
+    return {**options, 0: programs.cpu_options(per_generation, engine)}
 
 
 def _stop_at(config: Config, start: int) -> int:
@@ -514,16 +518,16 @@ def _shared_start(state: Any, abstract: Any, on: tuple) -> Any:
     return devices.place(jax.device_get(state), devices.make_mesh(on))
 
 
-def _follow(config: Config, on: tuple) -> None:
+def _follow(config: Config, engine: physics.Engine, on: tuple) -> None:
     """A process other than 0 of a multi-host run: the same device calls as process 0, no files.
 
     Its config must be process 0's (the same command; on a resume the run's config.yaml)."""
-    study = study_mod.make_study(config, max_batch=config.run.max_batch, on=on)
+    study = study_mod.make_study(config, max_batch=config.run.max_batch, on=on, engine=engine)
     abstract = jax.eval_shape(study.init)
     state = _shared_start(None, abstract, on)
     start = int(np.asarray(state.generation)) if state is not None else 0
     plan = chunk_plan(start, _stop_at(config, start), config.run.chunk)
-    options = _compile_options(config, plan)  # process 0's programs exactly
+    options = _compile_options(config, engine, plan)  # process 0's programs exactly
     state = study.init.lower().compile(options[0])() if state is None else state
     advance = {n: study.advance.lower(abstract, n).compile(options[n]) for n in set(plan)}
     for n in plan:

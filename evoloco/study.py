@@ -19,7 +19,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from evoloco import algorithms, devices, genome, pareto, rollout
+from evoloco import algorithms, devices, genome, pareto, physics, rollout
 from evoloco.controllers import ARCHITECTURES
 from evoloco.genome import Genome
 
@@ -102,17 +102,41 @@ def _seed_key(seed: jax.Array) -> jax.Array:
     return jax.random.key(seed)
 
 
-def make_study(
+def device_batch(config, max_batch: int | None, num_devices: int) -> int:
+    """Creatures one device simulates at once in the study of `config` over `num_devices`
+    devices, at most `max_batch` (None: `rollout.default_max_batch()`): what its Engine holds."""
+    evo, plan = config.evolution, config.study
+    experiments = len(plan.algorithms) * len(plan.architectures) * len(plan.seeds)
+    flat = getattr(evo, "evaluations", 1) * experiments * evo.population
+    max_batch = rollout.default_max_batch() if max_batch is None else max_batch
+    return rollout.batch_size(devices.shard_size(flat, num_devices), max_batch)
+
+
+def prepare(
     config, max_batch: int | None = None, on: tuple[jax.Device, ...] | None = None
+) -> physics.Engine:
+    """The Engine of the study of `config` (physics.prepare of its creature and physics sections)
+    on the devices `on` (None: `devices.select()`), at most `max_batch` creatures at once."""
+    on = devices.select() if on is None else on
+    batch = device_batch(config, max_batch, len(on))
+    return physics.prepare(config.creature, config.physics, batch)
+
+
+def make_study(
+    config,
+    max_batch: int | None = None,
+    on: tuple[jax.Device, ...] | None = None,
+    engine: physics.Engine | None = None,
 ) -> Study:
     """Compile-ready study for a Config (evoloco.config.Config).
 
     Every generation, the populations of all E experiments are evaluated together as one flat
     population of E x N creatures, sharded over the devices `on` (None: `devices.select()`, all
     local devices), at most `max_batch` at a time per device (None:
-    `rollout.default_max_batch()`). States and histories are replicated on those devices.
+    `rollout.default_max_batch()`), by `engine` (None: `prepare(config, max_batch, on)`; the
+    runner passes the one it prepared). States and histories are replicated on those devices.
     """
-    spec, evo, plan = rollout.concrete(config.creature), config.evolution, config.study
+    evo, plan = config.evolution, config.study
     names = tuple(plan.algorithms)
     algs, lowest = [], []
     for name in names:
@@ -132,12 +156,16 @@ def make_study(
     grid_seed = np.tile(seeds, num_a * num_t)
     grid_lowest = np.repeat(np.asarray(lowest, np.float32), num_t * num_s)
     num_e = num_a * num_t * num_s
-    if max_batch is None:
-        max_batch = rollout.default_max_batch()
-    mesh = devices.make_mesh(devices.select() if on is None else on)
+    on = devices.select() if on is None else on
+    mesh = devices.make_mesh(on)
     evaluations = getattr(evo, "evaluations", 1)
-    batch = rollout.batch_size(devices.shard_size(evaluations * num_e * n, mesh.size), max_batch)
-    phys = rollout.physics(spec, batch)
+    batch = device_batch(config, max_batch, mesh.size)
+    engine = prepare(config, max_batch, on) if engine is None else engine
+    if engine.spec != config.creature or engine.batch not in (None, batch):
+        raise ValueError(
+            f"this engine ({engine.batch} worlds) is not the study's (a device simulates {batch} "
+            "at once): prepare it for the study (study.prepare)"
+        )
     shape = (evaluations, num_e * n)  # the batch of all copies; positions built in the program
     aggregate = {"mean": jnp.mean, "min": jnp.min}[getattr(evo, "aggregate", "mean")]
 
@@ -148,7 +176,7 @@ def make_study(
         if evaluations > 1:  # every genome `evaluations` times, each copy at another position
             positions = repeated_positions(num_e * n, evaluations, jnp).ravel()
             flat, arch = jax.tree.map(lambda x: x[positions], (flat, arch))
-        fit = devices.evaluate_flat(phys, flat, arch, evo.steps, spec, batch, mesh)
+        fit = devices.evaluate_flat(engine, flat, arch, evo.steps, batch, mesh)
         if evaluations > 1:
             # copy k of genome i sits at batch position k * E * N + copy_places(...)[k, i]
             copy_of = jnp.arange(evaluations)[:, None], copy_places(num_e * n, evaluations, jnp)

@@ -53,10 +53,11 @@ def promotion():
     return jax.numpy_dtype_promotion("standard")
 
 
-def put_model(m: mujoco.MjModel, impl: str) -> mjx_module.Model:
-    """The device model of MJX implementation `impl` ("jax", "warp")."""
+def put_model(m: mujoco.MjModel, impl: str, **options) -> mjx_module.Model:
+    """The device model of MJX implementation `impl` ("jax", "warp"); `options`: more keywords
+    of mjx.put_model (benchmarks/latency.py: Warp's graph_mode)."""
     # MJX's default device, jax.devices()[0], belongs to another process on all hosts but one
-    return mjx().put_model(m, device=jax.local_devices()[0], impl=impl)
+    return mjx().put_model(m, device=jax.local_devices()[0], impl=impl, **options)
 
 
 def home_world(m: mujoco.MjModel, model: mjx_module.Model, impl: str, sizes: dict):
@@ -105,7 +106,7 @@ BACKEND = Backend(
     libraries=("mujoco", "mujoco-mjx"),
     failure_flags=(),
     capacity=no_capacity,
-    model=lambda spec, m: put_model(m, "jax"),
+    model=lambda spec, settings, m, put_options: put_model(m, "jax", **put_options),
     home=home,
     advance=advance,
     freeze=keep_qpos_qvel,

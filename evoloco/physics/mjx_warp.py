@@ -1,13 +1,13 @@
 """Backend "warp": MJX's Warp implementation (MuJoCo Warp's kernels as foreign calls; NVIDIA GPUs,
 and the CPU too, slowly): a control step's substeps fused into one call (`warp_steps`), and
-MuJoCo Warp's deterministic mode (QuadrupedSpec.deterministic)."""
+MuJoCo Warp's deterministic mode (physics.deterministic, `determinism_flags`)."""
 
 from __future__ import annotations
 
 import functools
 import importlib
 import types
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import jax
 import jax.numpy as jnp
@@ -20,22 +20,41 @@ from evoloco.physics.mjx_jax import home_world, keep_qpos_qvel, promotion, put_m
 if TYPE_CHECKING:
     from mujoco import mjx
 
+    from evoloco.physics.engine import Settings
+
+# MuJoCo Warp's opt.deterministic (DeterminismType) by name; a setting joins names with "+"
+DETERMINISM = {"none": 0, "contacts": 1, "constraint": 2, "atomics": 4, "all": 7}
+
+
+def check_determinism(setting: Any) -> None:
+    """ValueError unless `setting` is a physics.deterministic value: "none", "all", or names of
+    DETERMINISM joined by "+" ("contacts+constraint"), "none" alone."""
+    parts = setting.split("+") if isinstance(setting, str) else [None]
+    if any(p not in DETERMINISM for p in parts) or (len(parts) > 1 and "none" in parts):
+        raise ValueError(
+            f"deterministic must be one of {tuple(DETERMINISM)} or names joined by '+' (e.g. "
+            f"'contacts+constraint'), got {setting!r}"
+        )
+
 
 def determinism_flags(setting: str) -> int:
-    """A QuadrupedSpec.deterministic setting as MuJoCo Warp's DeterminismType bitmask:
+    """A physics.deterministic setting as MuJoCo Warp's DeterminismType bitmask:
     "none" -> 0, "contacts" -> 1, "constraint" -> 2, "atomics" -> 4, "all" -> 7; names joined
     by "+" are or-ed ("contacts+constraint" -> 3)."""
-    bits = {"none": 0, "contacts": 1, "constraint": 2, "atomics": 4, "all": 7}
     flags = 0
     for name in setting.split("+"):
-        flags |= bits[name]
+        flags |= DETERMINISM[name]
     return flags
 
 
+def with_options(model: mjx.Model, **options) -> mjx.Model:
+    """A Warp mjx.Model with MuJoCo Warp options (model.opt._impl fields) replaced."""
+    return model.replace(opt=model.opt.replace(_impl=model.opt._impl.replace(**options)))
+
+
 def with_determinism(model: mjx.Model, setting: str) -> mjx.Model:
-    """A Warp mjx.Model with opt.deterministic set from `setting` (QuadrupedSpec.deterministic)."""
-    opt = model.opt._impl.replace(deterministic=determinism_flags(setting))
-    return model.replace(opt=model.opt.replace(_impl=opt))
+    """A Warp mjx.Model with opt.deterministic set from `setting` (physics.deterministic)."""
+    return with_options(model, deterministic=determinism_flags(setting))
 
 
 def warp_sizes(batch: int) -> dict[str, int]:
@@ -43,9 +62,11 @@ def warp_sizes(batch: int) -> dict[str, int]:
     return dict(naconmax=batch * 40, njmax=200)
 
 
-def device_model(spec: creature.QuadrupedSpec, m: mujoco.MjModel) -> mjx.Model:
-    """The Warp mjx.Model with the spec's deterministic mode."""
-    return with_determinism(put_model(m, "warp"), spec.deterministic)
+def device_model(
+    spec: creature.QuadrupedSpec, settings: Settings, m: mujoco.MjModel, put_options: dict
+) -> mjx.Model:
+    """The Warp mjx.Model with the settings' deterministic mode."""
+    return with_determinism(put_model(m, "warp", **put_options), settings.deterministic)
 
 
 def home(m: mujoco.MjModel, model: mjx.Model, batch: int | None) -> mjx.Data:
@@ -110,5 +131,5 @@ BACKEND = Backend(
     advance=advance,
     freeze=keep_qpos_qvel,
     replay_note="MJX-Warp simulates each world on its own; on a GPU its contact sums may still "
-    "add in another order from run to run unless creature.deterministic is on.",
+    "add in another order from run to run unless physics.deterministic is on.",
 )

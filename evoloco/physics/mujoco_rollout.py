@@ -1,6 +1,6 @@
 """Backend "rollout": MuJoCo's own multi-threaded rollout module (`mujoco.rollout`), the CPU
 anchor users compare against, running each control step's substeps for a batch of worlds from
-inside the jitted program (one host callback, as backend "c" does through evoloco.mujoco_c).
+inside the jitted program (one host callback, as backend "c" does through physics/mujoco_c.py).
 
 mujoco.rollout takes and gives back the physics state (mjSTATE_FULLPHYSICS: time, qpos, qvel,
 act, ...), not the constraint solver's warm start (qacc_warmstart), so the first substep of each
@@ -17,24 +17,37 @@ show: a reset in the very first physics step of an episode of substeps 1.
 
 from __future__ import annotations
 
-import functools
 import threading
+from typing import TYPE_CHECKING
 
 import jax
 import mujoco
 import mujoco.rollout
 import numpy as np
 
-from evoloco import creature, mujoco_c
-from evoloco.physics.base import Backend, home_qpos, keep_whole_world, mj_model, no_capacity
+from evoloco import creature
+from evoloco.physics import mujoco_c
+from evoloco.physics.base import (
+    Backend,
+    home_qpos,
+    host_pytree,
+    keep_whole_world,
+    no_capacity,
+    no_put_options,
+)
+
+if TYPE_CHECKING:
+    from evoloco.physics.engine import Settings
 
 STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
 _LOCK = threading.Lock()
 
 
+@host_pytree
 class Roller:
     """`substeps` mj_step calls for a batch of worlds by mujoco.rollout (its thread pool over
-    worlds, kept): the host side of `advance`, with the signature of mujoco_c.Stepper."""
+    worlds, kept): the host side of `advance`, with the signature of mujoco_c.Stepper. Backend
+    "rollout"'s Physics.model: a pytree without leaves, made once per Engine."""
 
     def __init__(self, m: mujoco.MjModel, substeps: int, threads: int | None = None):
         self.m, self.substeps = m, substeps
@@ -82,21 +95,24 @@ class Roller:
                 bad.reshape(lead))  # fmt: skip
 
 
-@functools.lru_cache(maxsize=16)
-def roller(m: mujoco.MjModel, substeps: int) -> Roller:
-    """The Roller of a host model (cached: its thread pool is kept)."""
-    return Roller(m, substeps)
+def roller(
+    spec: creature.QuadrupedSpec, settings: Settings, m: mujoco.MjModel, put_options: dict
+) -> Roller:
+    """The Physics.model of backend "rollout": the host model's Roller, on settings.threads
+    threads (null: mujoco_c.num_threads())."""
+    no_put_options(put_options)
+    return Roller(m, spec.substeps, settings.threads)
 
 
-def home(m: mujoco.MjModel, model: None, batch: int | None) -> mujoco_c.World:
+def home(m: mujoco.MjModel, model: Roller, batch: int | None) -> mujoco_c.World:
     """One world at home, carrying the FULLPHYSICS state (the batch broadcasts it)."""
     return mujoco_c.home(m, home_qpos(m), STATE)
 
 
-def advance(spec: creature.QuadrupedSpec, model: None, world: mujoco_c.World, ctrl: jax.Array):
+def advance(spec: creature.QuadrupedSpec, model: Roller, world: mujoco_c.World, ctrl: jax.Array):
     """spec.substeps mj_step calls by mujoco.rollout under `ctrl` -> (world, bad: MuJoCo reset or
     stopped the world)."""
-    return mujoco_c.step(roller(mj_model(spec), spec.substeps), world.replace(ctrl=ctrl))
+    return mujoco_c.step(model, world.replace(ctrl=ctrl))
 
 
 BACKEND = Backend(
@@ -107,7 +123,7 @@ BACKEND = Backend(
     # a reset (bad qpos, qvel, qacc) always; any warning where it stops the world before the end
     failure_flags=tuple(w for w in mujoco.mjtWarning.__members__ if w != "mjNWARNING"),
     capacity=no_capacity,
-    model=lambda spec, m: None,
+    model=roller,
     home=home,
     advance=advance,
     freeze=keep_whole_world,

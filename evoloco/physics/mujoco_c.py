@@ -1,4 +1,4 @@
-"""Plain MuJoCo (C) inside jitted programs: the host side of physics backend "c" (evoloco.physics.c,
+"""Plain MuJoCo (C) inside jitted programs: the host side of physics backend "c" (physics/c.py,
 the CPU's default); its World, home, step and quiet serve backend "rollout" too.
 
 A control step's substeps run in C for every world of a batch through one host callback
@@ -17,7 +17,6 @@ does not fit float32.
 from __future__ import annotations
 
 import contextlib
-import functools
 import os
 import threading
 from collections.abc import Callable
@@ -28,6 +27,8 @@ import jax.numpy as jnp
 import mujoco
 import mujoco.batch
 import numpy as np
+
+from evoloco.physics.base import host_pytree
 
 STATE = mujoco.mjtState.mjSTATE_INTEGRATION
 BAD = tuple(
@@ -57,7 +58,8 @@ class World(NamedTuple):
 
 
 def num_threads() -> int:
-    """Threads that step worlds: the cores this process may use (EVOLOCO_C_THREADS overrides)."""
+    """Threads that step worlds where physics.threads is null: the cores this process may use
+    (EVOLOCO_C_THREADS overrides)."""
     given = os.environ.get("EVOLOCO_C_THREADS", "")
     if given:
         if not given.isdigit() or int(given) < 1:
@@ -66,10 +68,12 @@ def num_threads() -> int:
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
 
 
+@host_pytree
 class Stepper:
     """`substeps` mj_step calls for a batch of worlds: the host side of `step`, on
     mujoco.batch.Batch (MuJoCo's own thread pool over simulations, bit-identical to one MjData per
-    world at any thread count)."""
+    world at any thread count). Backend "c"'s Physics.model: a pytree without leaves, made once
+    per Engine (physics.prepare), which keeps its mujoco.batch of each batch size."""
 
     def __init__(self, m: mujoco.MjModel, substeps: int, threads: int | None = None):
         self.m, self.substeps = m, substeps
@@ -117,12 +121,6 @@ def quiet():
         yield
     finally:
         mujoco.set_mju_user_warning(previous)
-
-
-@functools.lru_cache(maxsize=16)
-def stepper(m: mujoco.MjModel, substeps: int) -> Stepper:
-    """The Stepper of a host model (cached: its mujoco.batch of each batch size is kept)."""
-    return Stepper(m, substeps)
 
 
 def home(m: mujoco.MjModel, qpos: np.ndarray, spec: mujoco.mjtState = STATE) -> World:
