@@ -18,18 +18,18 @@ import jax.numpy as jnp
 import numpy as np
 
 from benchmarks.throughput import emit, header
-from evoloco import genome, mujoco_c, physics, rollout
+from evoloco import genome, physics, rollout
+from evoloco.physics import mujoco_c
 
 
 def compiled_evaluate(impl: str, batch: int, steps: int):
     """`run(population) -> Fitness`: rollout.evaluate's program for `impl`, compiled."""
-    spec = rollout.spec_from_options(impl=impl)
-    phys = rollout.physics(spec, batch)
+    engine = physics.prepare(*rollout.options(impl=impl), batch)
     arch = jnp.full((batch,), 3, jnp.int32)
     pop = genome.init_population(jax.random.key(0), batch)
-    lowered = rollout._evaluate_jit.lower(phys, pop, arch, steps, spec, batch)
+    lowered = rollout._evaluate_jit.lower(engine, pop, arch, steps, batch)
     program = lowered.compile()
-    return lambda p: program(phys, p, arch)
+    return lambda p: program(engine, p, arch)
 
 
 def main(argv=None):
@@ -42,7 +42,7 @@ def main(argv=None):
     args = parser.parse_args(argv)
     impls = args.impls.split(",")
     for impl in impls:
-        physics.backend(impl)  # an unknown name: its one-line error before any work
+        physics.Settings(impl=impl)  # an unknown name: its one-line error before any work
     result = {
         **header("backends"),
         "impls": impls,
@@ -94,7 +94,6 @@ def main(argv=None):
             ),
             flush=True,
         )
-        rollout.physics.cache_clear()
     result["load_average_at_end"] = os.getloadavg()
     # the verdict: a backend is faster than the baseline where it was in every round at every batch
     result["faster_than_" + impls[0]] = {

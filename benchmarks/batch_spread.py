@@ -10,7 +10,7 @@ stages   `--stage-worlds` identical worlds (same state, same command) stepped ea
          than world 0, another contact set, another qacc or another qpos (bitwise). The first
          stage at which identical worlds part is the source.
 
-`--settings` lists creature.deterministic settings (MuJoCo Warp's opt.deterministic: none,
+`--settings` lists physics.deterministic settings (MuJoCo Warp's opt.deterministic: none,
 contacts, constraint, atomics, all or names joined by "+"): the spread is measured under each.
 With --warp-global, Warp's own global deterministic mode (wp.config.deterministic = RUN_TO_RUN)
 is on for every kernel of the process as well.
@@ -32,7 +32,7 @@ from mujoco.mjx.third_party import mujoco_warp as mjw
 
 from benchmarks.step_breakdown import model_and_data
 from benchmarks.throughput import header
-from evoloco import rollout
+from evoloco import creature, rollout
 from evoloco.genome import Genome
 
 
@@ -104,7 +104,7 @@ def spread(run: Path, positions: int, steps: int, alone: int, seed: int, setting
 
 def stages(worlds: int, steps: int, seed: int) -> dict:
     """Identical worlds stepped eagerly: where they first part, stage by stage."""
-    spec = rollout.spec_from_options(impl="warp")
+    spec = creature.QuadrupedSpec()
     m, d = model_and_data(spec, worlds, seed, identical=True)
     rows = []
     for step in range(steps):
@@ -144,7 +144,7 @@ def main(argv=None):
     parser.add_argument("--alone", type=int, default=8)
     parser.add_argument("--stage-worlds", type=int, default=64)
     parser.add_argument("--stage-steps", type=int, default=100)
-    parser.add_argument("--settings", default="none", help="creature.deterministic, a,b")
+    parser.add_argument("--settings", default="none", help="physics.deterministic, a,b")
     parser.add_argument("--warp-global", action="store_true", help="Warp's RUN_TO_RUN mode too")
     parser.add_argument(
         "--max-records", type=int, default=64, help="wp.config.deterministic_max_records"

@@ -1,4 +1,4 @@
-"""The GPU default of creature.deterministic, chosen from issue 28's short check.
+"""The GPU default of physics.deterministic, chosen from issue 28's short check.
 
 Reads benchmarks/batch_spread.py's result (spreads under each setting) and
 benchmarks/latency.py's (fused control steps under warp_fused = none, warp_fused_cc and

@@ -17,7 +17,7 @@ import numpy as np
 import scipy.stats
 
 from benchmarks.throughput import header, timed
-from evoloco import genome, rollout
+from evoloco import creature, genome, physics, rollout
 from tests.reference import c_episode
 
 
@@ -38,11 +38,11 @@ def main(argv=None):
         iterations, ls_iterations, *tol = setting.split(":")
         iterations, ls_iterations = int(iterations), int(ls_iterations)
         tolerance = float(tol[0]) if tol else 1e-8
-        spec = rollout.spec_from_options(
+        spec, settings = rollout.options(
             iterations=iterations, ls_iterations=ls_iterations, tolerance=tolerance, impl=args.impl
         )
         if c_distance is None:  # the C reference at this model's own (converged) defaults
-            model = rollout.mj_model(rollout.spec_from_options(iterations=100, tolerance=1e-10))
+            model = creature.build_model(creature.QuadrupedSpec(iterations=100, tolerance=1e-10))
             c_distance = []
             for k in range(n):
                 qpos, *_ = c_episode(
@@ -55,13 +55,13 @@ def main(argv=None):
                 )
                 c_distance.append(np.linalg.norm(qpos[-1, :2] - qpos[0, :2]))
             c_distance = np.array(c_distance)
-        phys = rollout.physics(spec, n if args.impl == "warp" else None)
+        engine = physics.prepare(spec, settings, n)
 
-        def run(p, phys=phys, spec=spec):
-            return rollout._evaluate_jit(phys, p, arch, args.steps, spec, n)
+        def run(p, engine=engine):
+            return rollout._evaluate_jit(engine, p, arch, args.steps, n)
 
         _, run_s = timed(run, pop)
-        fit = rollout._evaluate_jit(phys, pop, arch, args.steps, spec, n)
+        fit = rollout._evaluate_jit(engine, pop, arch, args.steps, n)
         distance = np.asarray(fit.distance)
         row = {
             "iterations": iterations,

@@ -18,68 +18,75 @@ that computing sensors only on the substep that is read could save).
 """
 
 import argparse
-import copy
 import json
 import time
+from typing import NamedTuple
 
 import jax
 import mujoco
-from mujoco import mjx
 
 from benchmarks.throughput import bench_evaluate, bench_mjx_step, header
-from evoloco import rollout
-
-VARIANTS = {
-    # name: (physics options, put_model keywords, Warp option overrides)
-    "jax": ({"impl": "jax"}, {}, {}),
-    "jax_it4": ({"impl": "jax", "iterations": 4}, {}, {}),
-    "warp": ({"impl": "warp"}, {}, {}),
-    "warp_fused": ({"impl": "warp"}, {"fused": True}, {}),
-    # creature.deterministic (MuJoCo Warp's opt.deterministic), fused substeps as evaluate runs
-    "warp_fused_cc": (
-        {"impl": "warp", "deterministic": "contacts+constraint"},
-        {"fused": True},
-        {},
-    ),
-    "warp_fused_all": ({"impl": "warp", "deterministic": "all"}, {"fused": True}, {}),
-    "warp_graph_jax": ({"impl": "warp"}, {"graph_mode": "JAX"}, {}),
-    "warp_no_conditional": ({"impl": "warp"}, {}, {"graph_conditional": False}),
-    "warp_it4": ({"impl": "warp", "iterations": 4}, {}, {}),
-    "warp_it8_ls4": ({"impl": "warp", "iterations": 8, "ls_iterations": 4}, {}, {}),
-    "warp_10ms_x2": ({"impl": "warp", "timestep": 0.01, "substeps": 2}, {}, {}),
-    "warp_no_sensors": ({"impl": "warp"}, {"disable_sensors": True}, {}),
-    "jax_no_sensors": ({"impl": "jax"}, {"disable_sensors": True}, {}),
-    "jax_10ms_x2": ({"impl": "jax", "timestep": 0.01, "substeps": 2}, {}, {}),
-}
+from evoloco import creature, physics, rollout
+from evoloco.physics import mjx_warp
 
 
-def make_physics(spec, batch, put_kw, warp_opt):
-    """rollout.Physics with extra put_model keywords and Warp option overrides."""
+class Variant(NamedTuple):
+    name: str
+    options: dict  # physics options (rollout.options)
+    put_model: dict  # put_model keywords ("fused", "disable_sensors": this script's own)
+    warp_options: dict  # MuJoCo Warp option overrides (mjx_warp.with_options)
+
+
+VARIANTS = tuple(
+    Variant(*row)
+    for row in (
+        ("jax", {"impl": "jax"}, {}, {}),
+        ("jax_it4", {"impl": "jax", "iterations": 4}, {}, {}),
+        ("warp", {"impl": "warp"}, {}, {}),
+        ("warp_fused", {"impl": "warp"}, {"fused": True}, {}),
+        # physics.deterministic (MuJoCo Warp's opt.deterministic), fused substeps as evaluate
+        (
+            "warp_fused_cc",
+            {"impl": "warp", "deterministic": "contacts+constraint"},
+            {"fused": True},
+            {},
+        ),  # fmt: skip
+        ("warp_fused_all", {"impl": "warp", "deterministic": "all"}, {"fused": True}, {}),
+        ("warp_graph_jax", {"impl": "warp"}, {"graph_mode": "JAX"}, {}),
+        ("warp_no_conditional", {"impl": "warp"}, {}, {"graph_conditional": False}),
+        ("warp_it4", {"impl": "warp", "iterations": 4}, {}, {}),
+        ("warp_it8_ls4", {"impl": "warp", "iterations": 8, "ls_iterations": 4}, {}, {}),
+        ("warp_10ms_x2", {"impl": "warp", "timestep": 0.01, "substeps": 2}, {}, {}),
+        ("warp_no_sensors", {"impl": "warp"}, {"disable_sensors": True}, {}),
+        ("jax_no_sensors", {"impl": "jax"}, {"disable_sensors": True}, {}),
+        ("jax_10ms_x2", {"impl": "jax", "timestep": 0.01, "substeps": 2}, {}, {}),
+    )
+)
+BY_NAME = {v.name: v for v in VARIANTS}
+
+
+def make_engine(spec, settings, batch, put_kw, warp_opt):
+    """physics.prepare with extra put_model keywords and MuJoCo Warp option overrides."""
     put_kw = dict(put_kw)
     put_kw.pop("fused", None)
-    m = rollout.mj_model(spec)
+    host = creature.build_model(spec)
     if put_kw.pop("disable_sensors", False):  # the bound on computing sensors only when read
-        m = copy.deepcopy(m)
-        m.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_SENSOR
+        host.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_SENSOR
     if "graph_mode" in put_kw:
         import warp as wp
 
         put_kw = {"graph_mode": getattr(wp.JaxCallableGraphMode, put_kw["graph_mode"])}
-    model = mjx.put_model(m, impl=spec.impl, **put_kw)
-    if spec.impl == "warp":
-        model = rollout.with_determinism(model, spec.deterministic)
+    engine = physics.prepare(spec, settings, batch, host=host, put_options=put_kw)
     if warp_opt:
-        impl_opt = model.opt._impl.replace(**warp_opt)
-        model = model.replace(opt=model.opt.replace(_impl=impl_opt))
-    home = rollout.home_state(m, model, spec.impl, batch if spec.impl == "warp" else None)
-    return rollout.Physics(model, home)
+        engine = physics.with_model(engine, mjx_warp.with_options(engine.physics.model, **warp_opt))
+    return engine
 
 
-def bench_plain(phys, spec, batch, steps, fused=False):
+def bench_plain(engine, batch, steps, fused=False):
     """Vmapped mjx.step with a random constant command per world: seconds per control step."""
-    out = bench_mjx_step(spec, batch, steps, diverse=True, phys=phys, repeats=3, fused=fused)
+    out = bench_mjx_step(engine, batch, steps, diverse=True, repeats=3, fused=fused)
     out["control_ms"] = out["run_s"] / steps * 1e3
-    out["step_ms"] = out["run_s"] / (steps * spec.substeps) * 1e3
+    out["step_ms"] = out["run_s"] / (steps * engine.spec.substeps) * 1e3
     return out
 
 
@@ -87,7 +94,7 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--batches", default="30,4800")
     parser.add_argument("--steps", type=int, default=100, help="control steps per timed scan")
-    parser.add_argument("--variants", default=",".join(VARIANTS))
+    parser.add_argument("--variants", default=",".join(BY_NAME))
     parser.add_argument("--out", default=None)
     args = parser.parse_args(argv)
     result = {**header("latency"), "steps": args.steps, "rows": []}
@@ -98,8 +105,8 @@ def main(argv=None):
                 json.dump(result, f, indent=1)
 
     for name in args.variants.split(","):
-        options, put_kw, warp_opt = VARIANTS[name]
-        spec = rollout.spec_from_options(**options)
+        _, options, put_kw, warp_opt = BY_NAME[name]
+        spec, settings = rollout.options(**options)
         for batch in [int(b) for b in args.batches.split(",")]:
             row = {
                 "variant": name,
@@ -111,12 +118,10 @@ def main(argv=None):
             }
             t0 = time.perf_counter()
             try:
-                phys = make_physics(spec, batch, put_kw, warp_opt)
-                row["plain"] = bench_plain(
-                    phys, spec, batch, args.steps, put_kw.get("fused", False)
-                )
+                engine = make_engine(spec, settings, batch, put_kw, warp_opt)
+                row["plain"] = bench_plain(engine, batch, args.steps, put_kw.get("fused", False))
                 if not put_kw and not warp_opt and len(options) == 1:
-                    ev = bench_evaluate(spec, batch, args.steps, jax.random.key(0))
+                    ev = bench_evaluate(engine, batch, args.steps, jax.random.key(0))
                     ev["control_ms"] = ev["run_s"] / args.steps * 1e3
                     row["evaluate"] = ev
                     row["ratio_evaluate_plain"] = row["plain"]["control_ms"] / ev["control_ms"]
@@ -126,7 +131,7 @@ def main(argv=None):
             result["rows"].append(row)
             print(json.dumps(row), flush=True)
             save()
-            rollout.physics.cache_clear()
+            engine = None  # this batch's worlds freed before the next's
     print(f"\n{result['device']}  {args.steps} control steps per scan")
     print(
         f"{'variant':>20} {'batch':>6} {'step ms':>8} {'ctrl ms':>8} {'eval ms':>8} {'first s':>8}"

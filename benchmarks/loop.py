@@ -19,11 +19,12 @@ import types
 import jax
 
 from benchmarks.throughput import bench_evaluate, header
-from evoloco import rollout, study
+from evoloco import physics, rollout, study
 
 
 def study_config(
     spec,
+    settings,
     population,
     seeds,
     steps,
@@ -35,6 +36,7 @@ def study_config(
     """The parts of an evoloco Config that `study.make_study` reads, for a benchmark's study."""
     return types.SimpleNamespace(
         creature=spec,
+        physics=settings,
         evolution=types.SimpleNamespace(
             population=population, generations=generations, steps=steps, num_hidden=num_hidden
         ),
@@ -81,19 +83,19 @@ def main(argv=None):
     parser.add_argument("--steps", type=int, default=500)
     parser.add_argument("--generations", type=int, default=3, help="timed generations")
     parser.add_argument("--iterations", type=int, default=None, help="solver iterations")
-    parser.add_argument("--deterministic", default="none", help="creature.deterministic")
+    parser.add_argument("--deterministic", default="none", help="physics.deterministic")
     parser.add_argument("--skip-evaluate", action="store_true", help="skip evaluate alone")
     parser.add_argument("--out", default=None)
     args = parser.parse_args(argv)
     options = {"impl": args.impl, "deterministic": args.deterministic}
     if args.iterations:
         options["iterations"] = args.iterations
-    spec = rollout.spec_from_options(**options)
+    spec, settings = rollout.options(**options)
     result = {
         **header("loop"),
         "impl": args.impl,
         "iterations": spec.iterations,
-        "deterministic": spec.deterministic,
+        "deterministic": settings.deterministic,
         "steps": args.steps,
         "rows": [],
     }
@@ -103,17 +105,18 @@ def main(argv=None):
         row = {"population": population, "experiments": experiments, "batch": batch}
         try:
             seeds = range(experiments)
-            config = study_config(spec, population, seeds, args.steps, args.generations)
+            config = study_config(spec, settings, population, seeds, args.steps, args.generations)
             row["loop"] = bench_loop(config)
             if not args.skip_evaluate:
-                ev = bench_evaluate(spec, batch, args.steps, jax.random.key(0), repeats=1)
+                engine = physics.prepare(spec, settings, batch)
+                ev = bench_evaluate(engine, batch, args.steps, jax.random.key(0), repeats=1)
+                engine = None  # its worlds freed before the next shape's
                 row["evaluate"] = ev
                 row["ratio_loop_evaluate"] = row["loop"]["env_steps_per_s"] / ev["env_steps_per_s"]
         except Exception as err:
             row["error"] = f"{type(err).__name__}: {str(err)[:300]}"
         result["rows"].append(row)
         print(json.dumps(row), flush=True)
-        rollout.physics.cache_clear()
     if args.out:
         with open(args.out, "w") as f:
             json.dump(result, f, indent=1)

@@ -1,29 +1,31 @@
 """The optimised HLO instructions of `rollout.evaluate`'s program (source locations stripped), to
 show that two source trees compile the same program:
 
-  PYTHONPATH=/work/main python -m benchmarks.program_text --impl jax > before.txt
-  PYTHONPATH=. python -m benchmarks.program_text --impl jax > after.txt
+  PYTHONPATH=BEFORE python -m benchmarks.program_text --impl jax --out before.txt
+  PYTHONPATH=. python -m benchmarks.program_text --impl jax --out after.txt
   cmp before.txt after.txt
+
+(BEFORE: the other source tree; without --out the text goes to stdout.)
 """
 
 import argparse
 import re
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 
-from evoloco import genome, rollout
+from evoloco import genome, physics, rollout
 
 OP = re.compile(r"^\s*(ROOT )?%?[\w.-]+ = ")
 
 
 def program_text(impl: str, batch: int, steps: int) -> str:
     """evaluate's compiled program for `impl` as its HLO instruction lines, without metadata."""
-    spec = rollout.spec_from_options(impl=impl)
-    phys = rollout.physics(spec, batch)
+    engine = physics.prepare(*rollout.options(impl=impl), batch)
     pop = genome.init_population(jax.random.key(0), batch)
     arch = jnp.full((batch,), 3, jnp.int32)
-    text = rollout._evaluate_jit.lower(phys, pop, arch, steps, spec, batch).compile().as_text()
+    text = rollout._evaluate_jit.lower(engine, pop, arch, steps, batch).compile().as_text()
     lines = [ln for ln in text.splitlines() if OP.match(ln)]
     return "\n".join(re.sub(r",? ?(metadata=\{[^}]*\}|stack_frame_id=\d+)", "", ln) for ln in lines)
 
@@ -33,8 +35,13 @@ def main(argv=None):
     parser.add_argument("--impl", default="jax")
     parser.add_argument("--batch", type=int, default=16)
     parser.add_argument("--steps", type=int, default=50)
+    parser.add_argument("--out", default=None, help="the text file (default: stdout)")
     args = parser.parse_args(argv)
-    print(program_text(args.impl, args.batch, args.steps))
+    text = program_text(args.impl, args.batch, args.steps)
+    if args.out:
+        Path(args.out).write_text(text + "\n")
+    else:
+        print(text)
 
 
 if __name__ == "__main__":

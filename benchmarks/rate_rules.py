@@ -35,7 +35,7 @@ from pymoo.problems import get_problem
 
 from benchmarks.loop import study_config
 from benchmarks.throughput import emit, header
-from evoloco import algorithms, creature, rundir, stats, study, tables
+from evoloco import algorithms, creature, physics, rundir, stats, study, tables
 
 REF = np.array([1.1, 1.1])
 ZDT_POP, ZDT_GENERATIONS, ZDT_DIM = 100, 199, 30
@@ -71,6 +71,7 @@ def quadruped(args, rules):
     with rule_algorithms(rules) as names:
         config = study_config(
             creature.QuadrupedSpec(),
+            physics.Settings(),
             args.population,
             tuple(range(args.seeds)),
             args.steps,

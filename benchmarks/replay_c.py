@@ -14,21 +14,18 @@ import time
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 from benchmarks.throughput import header
-from evoloco import creature
+from evoloco import creature, rundir
 from tests.reference import c_episode
 
 
 def replay(run: Path, limit: int | None = None) -> dict:
     z = np.load(run / "best_genomes.npz")
-    config = yaml.safe_load((run / "config.yaml").read_text())
-    spec = creature.QuadrupedSpec(
-        **{k: tuple(v) if isinstance(v, list) else v for k, v in config["creature"].items()}
-    )
+    config = rundir.load_run_config(run)  # a run of any age: older keys moved (config.MOVED)
+    spec = config.creature
     model = creature.build_model(spec)
-    steps = config["evolution"]["steps"]
+    steps = config.evolution.steps
     lead = z["rho"].shape[:-1]
     names = list(z["axis_architectures"])
     rows = []

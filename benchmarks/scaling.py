@@ -51,9 +51,9 @@ from benchmarks.throughput import header  # noqa: E402
 from evoloco import devices, rollout, study  # noqa: E402
 
 
-def bench(spec, population, experiments, on, steps, generations, max_batch):
+def bench(spec, settings, population, experiments, on, steps, generations, max_batch):
     """Seconds per generation of one study on the devices `on`, and its communication."""
-    config = study_config(spec, population, range(experiments), steps, generations)
+    config = study_config(spec, settings, population, range(experiments), steps, generations)
     s = study.make_study(config, max_batch=max_batch, on=on)
     t0 = time.perf_counter()
     compiled = s.init.lower().compile()
@@ -86,7 +86,7 @@ def shapes(text):
 
 def main():
     args = ARGS
-    spec = rollout.spec_from_options(impl=args.impl)
+    spec, settings = rollout.options(impl=args.impl)
     counts = [int(c) for c in args.devices.split(",")]
     available = len(jax.local_devices())
     result = {
@@ -109,6 +109,7 @@ def main():
         try:
             row = bench(
                 spec,
+                settings,
                 population,
                 experiments,
                 devices.select(count),
@@ -128,7 +129,6 @@ def main():
             row["efficiency"] = speedup / (row["devices"] / base["devices"])
         result[kind].append(row)
         print(kind, json.dumps(row), flush=True)
-        rollout.physics.cache_clear()
         if args.out:  # after every row: a run cut short keeps what it measured
             with open(args.out, "w") as f:
                 json.dump(result, f, indent=1)

@@ -21,7 +21,6 @@ timing and the solver counts run).
 """
 
 import argparse
-import copy
 import dataclasses
 import json
 import time
@@ -33,7 +32,8 @@ import warp as wp
 from mujoco.mjx.third_party import mujoco_warp as mjw
 
 from benchmarks.throughput import header
-from evoloco import physics, rollout
+from evoloco import creature, physics
+from evoloco.physics import mjx_warp
 
 # flags that skip stages with nothing to compute for this creature: no joint damping or
 # stiffness (spring, damper), no dof friction loss, no equality constraints
@@ -89,13 +89,13 @@ def floor(kernels: int, threads: int, repeats: int = 200) -> dict:
 def model_and_data(spec, batch: int, seed: int = 0, disableflags: int = 0, identical=False):
     """mjw Model and Data of `batch` worlds at the home state, with a random constant command
     per world (`identical`: one command for every world)."""
-    mjm = copy.deepcopy(rollout.mj_model(spec))
+    mjm = creature.build_model(spec)
     mjm.opt.disableflags |= disableflags
     mjd = mujoco.MjData(mjm)
     mjd.qpos[:] = physics.home_qpos(mjm)
     mujoco.mj_forward(mjm, mjd)
     m = mjw.put_model(mjm)
-    d = mjw.put_data(mjm, mjd, nworld=batch, **physics.backend("warp").capacity(batch))
+    d = mjw.put_data(mjm, mjd, nworld=batch, **mjx_warp.warp_sizes(batch))
     rows = 1 if identical else batch
     ctrl = np.random.default_rng(seed).uniform(-spec.max_speed, spec.max_speed, (rows, mjm.nu))
     d.ctrl.assign(np.broadcast_to(ctrl, (batch, mjm.nu)).astype(np.float32))
@@ -205,7 +205,7 @@ def main(argv=None):
             with open(args.out, "w") as f:
                 json.dump(result, f, indent=1)
 
-    spec = rollout.spec_from_options(impl="warp")
+    spec = creature.QuadrupedSpec()
     batches = [int(b) for b in args.batches.split(",")]
     if cuda:
         for kernels in (112, 224):

@@ -24,7 +24,7 @@ def main(argv=None):
     parser.add_argument("--out", default=None)
     args = parser.parse_args(argv)
     config = study_config(
-        rollout.spec_from_options(impl=args.impl),
+        *rollout.options(impl=args.impl),
         args.population,
         range(args.seeds),
         args.steps,

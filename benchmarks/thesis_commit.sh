@@ -1,12 +1,14 @@
 #!/usr/bin/env bash
-# Unpack a thesis piece that came back from the GPU machine (benchmarks/gpu_thesis.sh) into
-# benchmarks/results/thesis_run/, the run directory that travels with the working tree to the
+# Unpack a thesis piece that came back from the GPU machine (benchmarks/gpu_thesis.sh) into DEST,
+# benchmarks/results/thesis_run/ for the run directory that travels with the working tree to the
 # next machine: checkpoint.npz split in 15 MB parts where it is larger (the device's limit on a
 # file that comes back), history.json left out (history.npz holds it).
-#   bash benchmarks/thesis_commit.sh /work/.device/<call>/files
+#   bash benchmarks/thesis_commit.sh FILES benchmarks/results/thesis_run
+# FILES: the folder the call's files came back into (its files_at).
 set -euo pipefail
+[ $# -eq 2 ] || { echo "usage: thesis_commit.sh FILES DEST"; exit 2; }
 from=$1
-dest=benchmarks/results/thesis_run
+dest=$2
 tmp=$(mktemp -d)
 cat "$from"/thesis_run.tgz.part-* | tar xzf - -C "$tmp"
 rm -f "$tmp/history.json"

@@ -26,6 +26,7 @@ import numpy as np
 from mujoco import mjx
 
 from evoloco import creature, genome, physics, rollout
+from evoloco.physics import mjx_warp
 
 
 def device_name() -> str:
@@ -99,20 +100,20 @@ def timed(fn, *args, repeats=2):
     return first, best
 
 
-def bench_evaluate(spec, batch, steps, key, repeats=2):
+def bench_evaluate(engine, batch, steps, key, repeats=2):
+    """rollout.evaluate's program on `engine` (physics.prepare for `batch`), `batch` creatures."""
     pop = genome.init_population(key, batch)
-    phys = rollout.physics(spec, batch if spec.impl == "warp" else None)
     arch = jnp.full((batch,), 3, jnp.int32)
     fn = rollout._evaluate_jit
-    compiled = fn.lower(phys, pop, arch, steps, spec, batch).compile()
+    compiled = fn.lower(engine, pop, arch, steps, batch).compile()
     mem = compiled.memory_analysis()
     mem_bytes = None
     if mem is not None:
         mem_bytes = int(
             mem.argument_size_in_bytes + mem.temp_size_in_bytes + mem.output_size_in_bytes
         )
-    first, best = timed(lambda p: fn(phys, p, arch, steps, spec, batch), pop, repeats=repeats)
-    fit = fn(phys, pop, arch, steps, spec, batch)
+    first, best = timed(lambda p: fn(engine, p, arch, steps, batch), pop, repeats=repeats)
+    fit = fn(engine, pop, arch, steps, batch)
     return {
         "compile_and_first_s": first,
         "run_s": best,
@@ -124,14 +125,13 @@ def bench_evaluate(spec, batch, steps, key, repeats=2):
     }
 
 
-def bench_mjx_step(spec, batch, steps, diverse=False, phys=None, repeats=2, fused=False):
-    """Plain mjx.step with constant commands: the same 1 rad/s for every world, or (`diverse`) a
-    random constant command per world, so that worlds differ as they do under evaluate. `phys`:
-    another rollout.Physics of the spec (default `rollout.physics`). `fused` (impl warp): a
-    control step's substeps in one foreign call (`rollout.warp_steps`), as evaluate steps them."""
-    if phys is None:
-        phys = rollout.physics(spec, batch if spec.impl == "warp" else None)
-    if spec.impl == "warp":
+def bench_mjx_step(engine, batch, steps, diverse=False, repeats=2, fused=False):
+    """Plain mjx.step with constant commands on an MJX `engine` (physics.prepare for `batch`):
+    the same 1 rad/s for every world, or (`diverse`) a random constant command per world, so that
+    worlds differ as they do under evaluate. `fused` (impl warp): a control step's substeps in
+    one foreign call (`mjx_warp.warp_steps`), as evaluate steps them."""
+    spec, phys = engine.spec, engine.physics
+    if engine.batch is not None:  # the home holds the batch (warp)
         data = phys.home
     else:
         data = jax.vmap(lambda _: phys.home)(jnp.arange(batch))
@@ -141,7 +141,7 @@ def bench_mjx_step(spec, batch, steps, diverse=False, phys=None, repeats=2, fuse
         ctrl = jnp.full((batch, 8), 1.0, jnp.float32)
     data = data.replace(ctrl=ctrl)
     step = jax.vmap(mjx.step, in_axes=(None, 0))
-    substeps = jax.vmap(rollout.warp_steps(spec.substeps), in_axes=(None, 0)) if fused else None
+    substeps = jax.vmap(mjx_warp.warp_steps(spec.substeps), in_axes=(None, 0)) if fused else None
 
     @jax.jit
     def run(model, d):
@@ -196,7 +196,7 @@ def bench_c(spec, batch, steps, nthread=0):
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--impl", default="jax", choices=tuple(physics.BACKENDS))
+    parser.add_argument("--impl", default="jax", choices=physics.IMPLS)
     parser.add_argument("--batches", default="1024,4096,16384,65536,131072")
     parser.add_argument("--steps", type=int, default=500)
     parser.add_argument("--iterations", type=int, default=None, help="solver iterations")
@@ -208,11 +208,11 @@ def main(argv=None):
     options = {"impl": args.impl}
     if args.iterations:
         options["iterations"] = args.iterations
-    spec = rollout.spec_from_options(**options)
+    spec, settings = rollout.options(**options)
     result = {
         **header("throughput"),
         "spec": {
-            k: getattr(spec, k)
+            k: getattr(spec, k) if k != "impl" else settings.impl
             for k in (
                 "impl",
                 "timestep",
@@ -230,11 +230,13 @@ def main(argv=None):
     for batch in [int(b) for b in args.batches.split(",")]:
         row = {"batch": batch}
         try:
-            row["evaluate"] = bench_evaluate(spec, batch, args.steps, key)
+            engine = physics.prepare(spec, settings, batch)
+            result["spec"]["impl"] = engine.impl  # "auto" as resolved here
+            row["evaluate"] = bench_evaluate(engine, batch, args.steps, key)
             # a host backend (c, rollout): plain C is c_mujoco
-            if not args.skip_plain and not physics.backend(spec.impl).calls_host:
-                row["mjx_step"] = bench_mjx_step(spec, batch, args.steps)
-                row["mjx_step_diverse"] = bench_mjx_step(spec, batch, args.steps, diverse=True)
+            if not args.skip_plain and not engine.backend.calls_host:
+                row["mjx_step"] = bench_mjx_step(engine, batch, args.steps)
+                row["mjx_step_diverse"] = bench_mjx_step(engine, batch, args.steps, diverse=True)
                 for name in ("mjx_step", "mjx_step_diverse"):
                     row[f"ratio_{name}"] = (
                         row["evaluate"]["env_steps_per_s"] / row[name]["env_steps_per_s"]
@@ -245,7 +247,7 @@ def main(argv=None):
         print(json.dumps(row), flush=True)
         if "error" in row:
             break
-        rollout.physics.cache_clear()
+        engine = None  # this batch's worlds freed before the next batch's
     if args.c_batch:
         result["c_mujoco"] = bench_c(spec, args.c_batch, args.c_steps)
         print(json.dumps({"c_mujoco": result["c_mujoco"]}), flush=True)

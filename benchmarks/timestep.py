@@ -20,7 +20,7 @@ import numpy as np
 import scipy.stats
 
 from benchmarks.throughput import header
-from evoloco import rollout
+from evoloco import creature
 from tests.reference import c_episode
 
 REFERENCE = (0.001, 20, 100)  # timestep, substeps, iterations
@@ -37,13 +37,13 @@ SETTINGS = [
 def distances(setting, omegas, rhos, steps):
     """f1 of each controller under one (timestep, substeps, iterations) setting: (N,), finite."""
     timestep, substeps, iterations = setting
-    spec = rollout.spec_from_options(
+    spec = creature.QuadrupedSpec(
         timestep=timestep,
         substeps=substeps,
         iterations=iterations,
         tolerance=1e-10 if iterations >= 100 else 1e-8,
     )
-    model = rollout.mj_model(spec)
+    model = creature.build_model(spec)
     out, finite = [], []
     for omega, rho in zip(omegas, rhos, strict=True):
         qpos, _, _, _, ok = c_episode(model, omega, rho, 3, steps, substeps)

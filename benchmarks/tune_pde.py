@@ -20,7 +20,7 @@ import numpy as np
 
 from benchmarks.loop import study_config
 from benchmarks.throughput import emit, header
-from evoloco import creature, study
+from evoloco import creature, physics, study
 
 
 def main(argv=None):
@@ -38,6 +38,7 @@ def main(argv=None):
     grid = list(itertools.product(args.crossover, args.mutation))
     config = study_config(
         creature.QuadrupedSpec(),
+        physics.Settings(),
         args.population,
         tuple(range(args.seeds)) * len(grid),  # lane (grid point, seed), seed-minor
         args.steps,

@@ -457,7 +457,7 @@ def moved_keys(data: dict[str, Any], quiet: bool = False) -> dict[str, Any]:
         target[key] = value
         data[new] = target
         if not quiet:
-            notice(f"{section}.{key} is now {new}.{key}: read as {new}.{key}={_show(value)}")
+            notice(f"{section}.{key} is now {new}.{key}: read as {new}.{key}={value}")
     return data
 
 

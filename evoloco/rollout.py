@@ -293,11 +293,12 @@ def evaluate(
     max_batch = default_max_batch() if max_batch is None else max_batch
     size = batch_size(n, max_batch)
     arch = jnp.broadcast_to(arch, (n,))
-    return evaluate_jit(engine(spec, settings, size), population, arch, steps, size)
+    return _evaluate_jit(engine(spec, settings, size), population, arch, steps, size)
 
 
-evaluate_jit = jax.jit(episode_batches, static_argnums=(3, 4))
-"""`episode_batches` jitted: (engine, population, arch, steps, max_batch) -> Fitness."""
+@functools.partial(jax.jit, static_argnums=(3, 4))
+def _evaluate_jit(engine, population, arch, steps, max_batch):
+    return episode_batches(engine, population, arch, steps, max_batch)
 
 
 def simulate(g: Genome, arch, steps: int = 500, **physics_options) -> Trajectory:

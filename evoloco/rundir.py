@@ -312,6 +312,7 @@ def _must_be_dir(run_dir: Path) -> None:
 
 
 EXTENDABLE = ("evolution", "generations")  # the one experiment key a resume may change: up
+FREE = ("physics", "threads")  # besides run.*, what a resume may change: no bit depends on it
 
 
 def load_run_config(run_dir: Path, overrides: list[str] = ()) -> Config:
@@ -324,11 +325,11 @@ def load_run_config(run_dir: Path, overrides: list[str] = ()) -> Config:
         raise RunDirError(f"{run_dir} is not a run directory: it has no {CONFIG}")
     for text in overrides:
         parts, _ = config_mod.parse_override(text)
-        if parts[0] != "run" and tuple(parts) != EXTENDABLE:
+        if parts[0] != "run" and tuple(parts) not in (EXTENDABLE, FREE):
             raise config_mod.ConfigError(
-                f"--set {text}: only run.* settings may change when resuming, and "
-                f"evolution.generations go up to extend the run (the rest of the config is fixed "
-                f"by {path})"
+                f"--set {text}: only run.* settings and physics.threads may change when resuming, "
+                f"and evolution.generations go up to extend the run (the rest of the config is "
+                f"fixed by {path})"
             )
     config = config_mod.load_config(path, overrides)  # errors in the file name the file
     own = config_mod.load_config(path).evolution.generations

@@ -20,11 +20,11 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from evoloco import config, creature, devices, rundir, runner, study
+from evoloco import config, creature, devices, physics, rundir, runner, study
 
 # 2 architectures x 3 seeds x 7 = 42 creatures: 11 per device on 4 (2 of padding)
 TINY = [
-    "creature.impl=warp",
+    "physics.impl=warp",
     "evolution.population=7",
     "evolution.generations=4",
     "evolution.steps=10",
@@ -59,13 +59,14 @@ def warp_runs(out_dir: Path) -> None:
 def c_runs(out_dir: Path) -> None:
     """Plain C (impl c): the same tiny study on 1 and on 4 devices."""
     for count in (1, 4):
-        runner.run(tiny(out_dir, f"c_{count}", "creature.impl=c", f"run.devices={count}"))
+        runner.run(tiny(out_dir, f"c_{count}", "physics.impl=c", f"run.devices={count}"))
 
 
 def jax_study() -> dict:
     """MJX-JAX generation 0 of 2 seeds x 7 = 14 creatures (4 per device on 4, 2 of padding)."""
     cfg = types.SimpleNamespace(
-        creature=creature.QuadrupedSpec(impl="jax"),
+        creature=creature.QuadrupedSpec(),
+        physics=physics.Settings(impl="jax"),
         evolution=types.SimpleNamespace(population=7, generations=2, steps=10, num_hidden=15),
         study=types.SimpleNamespace(seeds=(0, 1), architectures=("NNType3",), algorithms=("pde",)),
         algorithms={},

@@ -184,7 +184,7 @@ def test_resolved_config_and_versions(reference):
     }  # fmt: skip
     assert c["creature"]["timestep"] > 0 and "friction" in c["creature"]
     # the default impl "auto" is recorded as what it chose on this machine (a CPU: plain C)
-    assert c["creature"]["impl"] == "c"
+    assert c["physics"]["impl"] == "c" and "impl" not in c["creature"]
     v = json.loads((run / "versions.json").read_text())
     for dist in ("jax", "jaxlib", "mujoco", "mujoco-mjx", "numpy"):
         assert v[dist] == importlib.metadata.version(dist)

@@ -258,7 +258,7 @@ def test_replay_sentence_names_the_cause_by_the_physics():
     def sentence(impl):
         res = rundir.RunResults(
             run_dir=Path("r"),
-            config=cfg.load_config("quick", [f"creature.impl={impl}"]),
+            config=cfg.load_config("quick", [f"physics.impl={impl}"]),
             history={"best_distance": np.ones((1, 1, 1, 1))},
             algorithms=["spann"],
             architectures=["NNType0"],

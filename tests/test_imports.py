@@ -111,7 +111,8 @@ ENTRY = "cli"  # the entry point: it imports the commands (and JAX) once the com
 def test_no_import_cycle_among_evoloco_modules():
     graph, inner = _graph()
     assert "runner" in graph and "rundir" in graph["runner"]
-    assert "physics" in graph["rollout"] and "mujoco_c" in graph["physics"]
+    assert "physics" in graph["rollout"] and "physics" in graph["config"]  # its Settings
+    assert "mujoco_c" not in graph  # the C half lives in physics/ (one node)
     with_inner = {m: graph[m] | {n for _, n in inner[m]} for m in graph}
     assert _cycles(with_inner) == []
 
@@ -134,7 +135,7 @@ def test_run_directory_readers_do_not_import_the_runner():
 def _import_without_warp(verbose: str) -> subprocess.CompletedProcess:
     code = (
         "import sys; sys.modules['warp'] = None; from evoloco import rollout, study, runner; "
-        "rollout._mjx()"  # mujoco.mjx, imported on first use
+        "from evoloco.physics import mjx_jax; mjx_jax.mjx()"  # mujoco.mjx, imported on first use
     )
     env = dict(os.environ, EVOLOCO_VERBOSE=verbose, JAX_PLATFORMS="cpu")
     return subprocess.run(

@@ -10,16 +10,17 @@ import numpy as np
 import pytest
 import scipy.stats
 
-from evoloco import creature, genome, mujoco_c, rollout
+from evoloco import creature, genome, physics, rollout
+from evoloco.physics import mujoco_c
 from tests.reference import c_distances, c_episode
 
 STEPS, N = 60, 24
-SPEC = creature.QuadrupedSpec(impl="c")
+SPEC = creature.QuadrupedSpec()
 
 
 @pytest.fixture(scope="module")
 def model():
-    return rollout.mj_model(SPEC)
+    return creature.build_model(SPEC)
 
 
 @pytest.fixture(scope="module")
@@ -95,9 +96,12 @@ def test_a_bad_state_or_command_fails_the_world(model, population, tmp_path, mon
     assert not np.any(np.delete(np.asarray(fit.failed), 1))
 
 
-def test_thread_count_from_the_environment(monkeypatch):
+def test_thread_count_from_the_settings_else_the_environment(monkeypatch):
     monkeypatch.setenv("EVOLOCO_C_THREADS", "3")
     assert mujoco_c.num_threads() == 3
+    given = physics.prepare(SPEC, physics.Settings(impl="c", threads=2))
+    assert given.physics.model.threads == 2  # physics.threads wins
+    assert physics.prepare(SPEC, physics.Settings(impl="c")).physics.model.threads == 3
     for bad in ("0", "two", "-1"):
         monkeypatch.setenv("EVOLOCO_C_THREADS", bad)
         with pytest.raises(ValueError, match="EVOLOCO_C_THREADS must be a positive integer"):

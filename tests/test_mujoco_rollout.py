@@ -17,17 +17,17 @@ import pytest
 import scipy.stats
 import yaml
 
-from evoloco import creature, genome, mujoco_c, rollout, rundir
-from evoloco.physics import mujoco_rollout
+from evoloco import creature, genome, rollout, rundir
+from evoloco.physics import mujoco_c, mujoco_rollout
 from tests.reference import c_distances, c_episode
 
 STEPS, N = 60, 24  # the shapes of tests/test_mujoco_c.py
-SPEC = creature.QuadrupedSpec(impl="rollout")
+SPEC = creature.QuadrupedSpec()
 
 
 @pytest.fixture(scope="module")
 def model():
-    return rollout.mj_model(SPEC)
+    return creature.build_model(SPEC)
 
 
 @pytest.fixture(scope="module")
@@ -123,7 +123,7 @@ def test_a_bad_state_or_command_fails_the_world(model, population, tmp_path, mon
 
 def test_a_study_runs_on_it_from_the_command_line(tmp_path):
     tiny = [
-        "--set", "creature.impl=rollout",
+        "--set", "physics.impl=rollout",
         "--set", "evolution.population=8",
         "--set", "evolution.steps=20",
         "--set", "evolution.generations=2",
@@ -140,7 +140,7 @@ def test_a_study_runs_on_it_from_the_command_line(tmp_path):
     )  # fmt: skip
     assert proc.returncode == 0, proc.stdout + proc.stderr
     run = tmp_path / "runs" / "r"
-    assert yaml.safe_load((run / rundir.CONFIG).read_text())["creature"]["impl"] == "rollout"
+    assert yaml.safe_load((run / rundir.CONFIG).read_text())["physics"]["impl"] == "rollout"
     res = rundir.load_results(run)
     assert not np.any(res.history["failed"])
     # the recorded best f1 is the best genome's own, re-simulated on the recorded backend

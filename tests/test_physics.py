@@ -3,6 +3,8 @@
 Numbers behind the defaults are in docs/physics.md; these tests hold the SPEC section 1 checks.
 """
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import mujoco
@@ -11,17 +13,22 @@ import pytest
 import scipy.stats
 from mujoco import mjx
 
-from evoloco import creature, genome, rollout
+from evoloco import creature, genome, physics, rollout
 from tests.reference import c_distances, c_episode
 
 STEPS = 100  # every MJX call in this file shares one compiled shape
 N = 16
-SPEC = creature.QuadrupedSpec(impl="jax")  # MJX; impl "c" is C itself (tests/test_mujoco_c.py)
+SPEC = creature.QuadrupedSpec()
+IMPL = "jax"  # MJX; impl "c" is C itself (tests/test_mujoco_c.py)
+
+
+def _engine() -> physics.Engine:
+    return rollout.engine(SPEC, physics.Settings(impl=IMPL))  # the one evaluate uses, kept
 
 
 @pytest.fixture(scope="module")
 def model():
-    return rollout.mj_model(SPEC)
+    return _engine().host
 
 
 def _zero_genome():
@@ -34,12 +41,13 @@ def _stack(genomes):
 
 
 def _from_home(qpos):
-    phys = rollout.physics(SPEC)
+    engine = _engine()
+    phys = engine.physics
     with jax.numpy_dtype_promotion("standard"):  # MJX itself is not strict-promotion clean
         home = jax.jit(mjx.forward)(
             phys.model, phys.home.replace(qpos=jnp.asarray(qpos, jnp.float32))
         )
-    return rollout.Physics(phys.model, home)
+    return dataclasses.replace(engine, physics=physics.Physics(phys.model, home))
 
 
 def test_model_names_and_order(model):
@@ -96,7 +104,7 @@ def random_population():
 
 @pytest.fixture(scope="module")
 def mjx_fitness(random_population):
-    return rollout.evaluate(random_population, 3, steps=STEPS, impl=SPEC.impl)
+    return rollout.evaluate(random_population, 3, steps=STEPS, impl=IMPL)
 
 
 def test_mjx_distances_rank_like_c(model, random_population, mjx_fitness):
@@ -109,7 +117,7 @@ def test_mjx_matches_c_before_contact(model, random_population):
     qpos0 = model.key_qpos[0].copy()
     qpos0[2] = 25.0  # 2 s of free fall: 19.6 m, never touching the floor
     g = jax.tree.map(lambda x: x[3], random_population)
-    traj = rollout.trajectory(_from_home(qpos0), g, jnp.int32(3), STEPS, SPEC)
+    traj = rollout.trajectory(_from_home(qpos0), g, jnp.int32(3), STEPS)
     assert not np.any(np.asarray(traj.sensors)[:, 8:])
     qpos_c, *_ = c_episode(
         model, None, np.zeros(15), 3, STEPS, 4, qpos0=qpos0, ctrl=np.asarray(traj.ctrl, float)
@@ -121,7 +129,7 @@ def test_mjx_matches_c_before_contact(model, random_population):
 def test_mjx_drop_comes_to_rest(model):
     qpos0 = model.key_qpos[0].copy()
     qpos0[2] += 0.02
-    traj = rollout.trajectory(_from_home(qpos0), _zero_genome(), jnp.int32(0), STEPS, SPEC)
+    traj = rollout.trajectory(_from_home(qpos0), _zero_genome(), jnp.int32(0), STEPS)
     velocity = (np.asarray(traj.qpos[-1, :3]) - np.asarray(traj.qpos[-2, :3])) / SPEC.control_dt
     assert np.linalg.norm(velocity) < 1e-3
     assert float(traj.qpos[-1, 2]) == pytest.approx(SPEC.home_height, abs=1e-3)
@@ -130,8 +138,8 @@ def test_mjx_drop_comes_to_rest(model):
 def test_mjx_extreme_weights_zero_commands(random_population):
     scaled = random_population._replace(omega=20 * random_population.omega)
     zero = _stack([_zero_genome()] * N)
-    f_scaled = rollout.evaluate(scaled, jnp.arange(N) % 4, steps=STEPS, impl=SPEC.impl)
-    f_zero = rollout.evaluate(zero, 0, steps=STEPS, impl=SPEC.impl)
+    f_scaled = rollout.evaluate(scaled, jnp.arange(N) % 4, steps=STEPS, impl=IMPL)
+    f_zero = rollout.evaluate(zero, 0, steps=STEPS, impl=IMPL)
     assert not np.any(f_scaled.failed)
     assert np.all(np.isfinite(f_scaled.distance))
     assert np.all(f_scaled.distance < 0.2)  # 2 s at most 10 cm/s: no launch

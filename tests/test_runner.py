@@ -15,9 +15,13 @@ import numpy as np
 import pytest
 
 from evoloco import config as cfg
-from evoloco import programs, rundir, runner
+from evoloco import creature, physics, programs, rundir, runner
 
 N = 1 << 18  # float32: 1 MiB per array
+
+
+def _engine(impl: str) -> physics.Engine:
+    return physics.prepare(creature.QuadrupedSpec(), physics.Settings(impl=impl))
 
 
 def test_program_bytes_counts_arguments_outputs_and_donations():
@@ -68,17 +72,18 @@ def test_check_memory_refuses_in_one_line(monkeypatch):
 
 def test_cpu_compile_level_follows_the_work(monkeypatch):
     monkeypatch.setenv("XLA_FLAGS", "--xla_force_host_platform_device_count=1")
-    brief = programs.cpu_options(programs.BRIEF_WORK, "jax")
-    long = programs.cpu_options(10**9, "jax")
+    jax_engine, c_engine = (_engine(impl) for impl in ("jax", "c"))
+    brief = programs.cpu_options(programs.BRIEF_WORK, jax_engine)
+    long = programs.cpu_options(10**9, jax_engine)
     assert brief == {"xla_backend_optimization_level": 0}
     assert long == {"xla_backend_optimization_level": 1}
-    assert programs.cpu_options(10**9, "c") == brief  # XLA compiles no physics there
+    assert programs.cpu_options(10**9, c_engine) == brief  # XLA compiles no physics there
     x = jnp.linspace(0.0, 1.0, 64)
     for options in (brief, long):  # XLA knows the option: a wrong name would raise here
         out = jax.jit(jnp.sin).lower(x).compile(options)(x)
         np.testing.assert_allclose(out, np.sin(np.linspace(0.0, 1.0, 64)), rtol=1e-6)
     monkeypatch.setenv("XLA_FLAGS", "--xla_backend_optimization_level=3")
-    assert programs.cpu_options(1, "jax") is None  # the user's level wins
+    assert programs.cpu_options(1, jax_engine) is None  # the user's level wins
 
 
 def test_history_resumed_from_an_older_checkpoint_gets_nan_for_new_fields():
@@ -161,12 +166,13 @@ def test_a_resume_under_other_physics_libraries_is_refused_and_a_patch_is_warned
     here = runner.versions()
     assert here["mujoco"] and here["mujoco-mjx"]
     major, minor, patch = (here["mujoco"].split(".") + ["0", "0"])[:3]
-    assert runner.check_physics_versions(here, "warp") == []
-    assert runner.check_physics_versions({}, "warp") == []  # an older run: nothing recorded
+    jax_engine, c_engine = (_engine(impl) for impl in ("jax", "c"))
+    assert runner.check_physics_versions(here, jax_engine) == []
+    assert runner.check_physics_versions({}, jax_engine) == []  # an older run: nothing recorded
     other_minor = {**here, "mujoco": f"{major}.{int(minor) + 1}.{patch}"}
-    with pytest.raises(runner.RunError, match=r"made with mujoco .* resume it with mujoco=="):
-        runner.check_physics_versions(other_minor, "c")
+    with pytest.raises(runner.RunError, match=r"physics \(c\) was made with mujoco .* resume it"):
+        runner.check_physics_versions(other_minor, c_engine)
     other_patch = {**here, "mujoco-mjx": f"{here['mujoco-mjx']}.1"}
-    assert runner.check_physics_versions(other_patch, "c") == []  # C does not use MJX
-    (warning,) = runner.check_physics_versions(other_patch, "jax")
+    assert runner.check_physics_versions(other_patch, c_engine) == []  # C does not use MJX
+    (warning,) = runner.check_physics_versions(other_patch, jax_engine)
     assert "mujoco-mjx was" in warning and "(a patch)" in warning

@@ -7,7 +7,7 @@ import jax
 import numpy as np
 import pytest
 
-from evoloco import creature, rollout, study
+from evoloco import creature, physics, rollout, study
 
 ALGS = ("spann", "pde", "sde", "weighted_sum")
 
@@ -126,7 +126,8 @@ def test_repeated_evaluations_aggregate_the_copies(aggregate):
     # the worst) of the 3 distances the same batch gives, built and reduced here by hand
     n, k, steps = 4, 3, 10
     config = types.SimpleNamespace(
-        creature=creature.QuadrupedSpec(impl="jax"),
+        creature=creature.QuadrupedSpec(),
+        physics=physics.Settings(impl="jax"),
         evolution=types.SimpleNamespace(
             population=n,
             generations=1,

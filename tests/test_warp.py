@@ -4,6 +4,7 @@ Warp runs its kernels on the CPU too (through its LLVM backend), so the Warp cod
 rollout and study is checked here without a GPU. Skipped where warp-lang is not installed.
 """
 
+import dataclasses
 import types
 
 import jax
@@ -13,18 +14,20 @@ import pytest
 import scipy.stats
 from mujoco import mjx
 
-from evoloco import creature, genome, rollout, study
+from evoloco import creature, genome, physics, rollout, study
+from evoloco.physics import mjx_warp
 from tests.reference import c_distances, c_episode
 
 pytest.importorskip("warp")
 
 STEPS, N = 100, 16
-SPEC = creature.QuadrupedSpec(impl="warp")
+SPEC = creature.QuadrupedSpec()
+WARP = physics.Settings(impl="warp")
 
 
 @pytest.fixture(scope="module")
 def model():
-    return rollout.mj_model(SPEC)
+    return creature.build_model(SPEC)
 
 
 @pytest.fixture(scope="module")
@@ -44,15 +47,27 @@ def test_warp_distances_rank_like_c(model, population, warp_fitness):
     assert not np.any(warp_fitness.failed)
 
 
+def test_a_warp_engine_holds_its_batch_and_refuses_another():
+    engine = physics.prepare(SPEC, WARP, batch=3)
+    assert engine.batch == 3 and engine.physics.home.qpos.shape[0] == 3
+    pop = genome.init_population(jax.random.key(0), 4)
+    with pytest.raises(ValueError, match="holds 3 worlds, the batch has 4"):
+        rollout.episode_batch(engine, pop, np.zeros(4, np.int32), 5)
+    with pytest.raises(ValueError, match="needs the batch size"):
+        physics.prepare(SPEC, WARP)
+
+
 def test_warp_matches_c_before_contact(model, population):
     qpos0 = model.key_qpos[0].copy()
     qpos0[2] = 25.0  # 2 s of free fall, never touching the floor
-    phys = rollout.physics(SPEC, 1)
+    engine = rollout.engine(SPEC, WARP, 1)
+    phys = engine.physics
     with jax.numpy_dtype_promotion("standard"):
         start = phys.home.replace(qpos=jnp.asarray(qpos0, jnp.float32)[None])
         home = jax.jit(jax.vmap(mjx.forward, in_axes=(None, 0)))(phys.model, start)
     g = jax.tree.map(lambda x: x[3], population)
-    traj = rollout.trajectory(rollout.Physics(phys.model, home), g, jnp.int32(3), STEPS, SPEC)
+    engine = dataclasses.replace(engine, physics=physics.Physics(phys.model, home))
+    traj = rollout.trajectory(engine, g, jnp.int32(3), STEPS)
     assert not np.any(np.asarray(traj.sensors)[:, 8:])
     qpos_c, *_ = c_episode(
         model, None, np.zeros(15), 3, STEPS, 4, qpos0=qpos0, ctrl=np.asarray(traj.ctrl, float)
@@ -90,13 +105,13 @@ def test_warp_distance_is_the_same_at_every_batch_position(population, warp_fitn
 
 
 def test_warp_substeps_in_one_call_are_the_substeps_one_by_one():
-    # rollout.warp_steps runs a control step's substeps in one foreign call (one CUDA graph on a
+    # mjx_warp.warp_steps runs a control step's substeps in one foreign call (one CUDA graph on a
     # GPU): the same kernels in the same order as mjx.step called substeps times, bit for bit
-    phys = rollout.physics(SPEC, 4)
+    phys = rollout.engine(SPEC, WARP, 4).physics
     ctrl = jax.random.uniform(jax.random.key(2), (4, 8), minval=-5.0, maxval=5.0)
     start = phys.home.replace(ctrl=ctrl)
     one = jax.vmap(mjx.step, in_axes=(None, 0))
-    fused = jax.vmap(rollout.warp_steps(SPEC.substeps), in_axes=(None, 0))
+    fused = jax.vmap(mjx_warp.warp_steps(SPEC.substeps), in_axes=(None, 0))
 
     @jax.jit
     def run(model, d):
@@ -117,6 +132,7 @@ def test_warp_substeps_in_one_call_are_the_substeps_one_by_one():
 def test_warp_study_runs_the_flat_population():
     config = types.SimpleNamespace(
         creature=SPEC,
+        physics=WARP,
         evolution=types.SimpleNamespace(population=8, generations=2, steps=20, num_hidden=15),
         study=types.SimpleNamespace(
             seeds=(0, 1), architectures=("NNType0", "NNType3"), algorithms=("spann",)
@@ -136,20 +152,20 @@ def test_warp_study_runs_the_flat_population():
     )
 
 
-@pytest.mark.parametrize("setting", creature.DETERMINISM)
+@pytest.mark.parametrize("setting", mjx_warp.DETERMINISM)
 def test_each_determinism_setting_is_batch_and_run_invariant_and_is_the_physics(model, setting):
-    # creature.deterministic reaches MuJoCo Warp's opt.deterministic bitmask; under every setting
+    # physics.deterministic reaches MuJoCo Warp's opt.deterministic bitmask; under every setting
     # a genome gets one value at every batch position (bit for bit) and the same value again on
     # a second call, and the physics is still plain MuJoCo's (ranked like C)
     steps, n = 30, 8
     population = genome.init_population(jax.random.key(3), 4)
     picks = np.random.default_rng(1).permutation(np.repeat(np.arange(4), n // 4))
     shuffled = jax.tree.map(lambda x: x[picks], population)
-    spec = creature.QuadrupedSpec(impl="warp", deterministic=setting)
-    phys = rollout.physics(spec, n)
-    assert phys.model.opt._impl.deterministic == rollout.determinism_flags(setting)
-    first = np.asarray(rollout.evaluate(shuffled, 3, steps=steps, **_options(spec)).distance)
-    again = np.asarray(rollout.evaluate(shuffled, 3, steps=steps, **_options(spec)).distance)
+    settings = physics.Settings(impl="warp", deterministic=setting)
+    phys = physics.prepare(SPEC, settings, n).physics
+    assert phys.model.opt._impl.deterministic == mjx_warp.determinism_flags(setting)
+    first = np.asarray(rollout.evaluate(shuffled, 3, steps=steps, **_options(settings)).distance)
+    again = np.asarray(rollout.evaluate(shuffled, 3, steps=steps, **_options(settings)).distance)
     assert np.array_equal(first, again)
     for i in range(4):
         assert len(np.unique(first[picks == i])) == 1, (i, first[picks == i])
@@ -158,18 +174,18 @@ def test_each_determinism_setting_is_batch_and_run_invariant_and_is_the_physics(
     np.testing.assert_allclose(by_genome, want, rtol=2e-2, atol=2e-4)
 
 
-def _options(spec: creature.QuadrupedSpec) -> dict:
-    return dict(impl=spec.impl, deterministic=spec.deterministic)
+def _options(settings: physics.Settings) -> dict:
+    return dict(impl=settings.impl, deterministic=settings.deterministic)
 
 
 def test_determinism_flags_are_mujoco_warps_bitmask():
     from mujoco.mjx.third_party.mujoco_warp import DeterminismType as D
 
-    assert rollout.determinism_flags("none") == D.NONE
-    assert rollout.determinism_flags("all") == D.ALL == D.CONTACTS | D.CONSTRAINT | D.ATOMICS
-    assert rollout.determinism_flags("contacts+constraint") == D.CONTACTS | D.CONSTRAINT
-    assert rollout.determinism_flags("atomics") == D.ATOMICS
+    assert mjx_warp.determinism_flags("none") == D.NONE
+    assert mjx_warp.determinism_flags("all") == D.ALL == D.CONTACTS | D.CONSTRAINT | D.ATOMICS
+    assert mjx_warp.determinism_flags("contacts+constraint") == D.CONTACTS | D.CONSTRAINT
+    assert mjx_warp.determinism_flags("atomics") == D.ATOMICS
     with pytest.raises(ValueError, match="deterministic must be one of"):
-        creature.QuadrupedSpec(deterministic="fast")
+        physics.Settings(deterministic="fast")
     with pytest.raises(ValueError, match="deterministic must be one of"):
-        creature.QuadrupedSpec(deterministic="none+all")
+        physics.Settings(deterministic="none+all")
