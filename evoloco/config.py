@@ -448,7 +448,9 @@ def moved_keys(data: dict[str, Any], quiet: bool = False) -> dict[str, Any]:
             continue
         value = data[section].pop(key)
         given = data.get(new)
-        target = dict(given) if isinstance(given, dict) else {}
+        if given is not None and not isinstance(given, dict):
+            continue  # validation names the section that is no mapping
+        target = dict(given or {})
         if key in target and target[key] != value:
             raise ConfigError(
                 f"{section}.{key} is the old name of {new}.{key}, and the two differ "
