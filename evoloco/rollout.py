@@ -63,12 +63,17 @@ def options(**physics_options) -> tuple[creature.QuadrupedSpec, physics.Settings
     return creature.QuadrupedSpec(**spec), physics.Settings(**settings)
 
 
-@functools.lru_cache(maxsize=16)
 def engine(
     spec: creature.QuadrupedSpec, settings: physics.Settings, batch: int | None = None
 ) -> physics.Engine:
     """physics.prepare(spec, settings, batch), kept: `evaluate` and `simulate` called again with
-    the same options reuse the Engine, and so their compiled programs."""
+    the same options reuse the Engine, and so their compiled programs; one Engine serves every
+    batch size where the backend's home is one world (physics.holds_batch)."""
+    return _engine(spec, settings, batch if physics.holds_batch(settings) else None)
+
+
+@functools.lru_cache(maxsize=16)
+def _engine(spec, settings, batch):
     return physics.prepare(spec, settings, batch)
 
 

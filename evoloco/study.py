@@ -119,7 +119,9 @@ def prepare(
     on the devices `on` (None: `devices.select()`), at most `max_batch` creatures at once."""
     on = devices.select() if on is None else on
     batch = device_batch(config, max_batch, len(on))
-    return physics.prepare(config.creature, config.physics, batch)
+    # a config-like record without a physics section (a notebook's, a benchmark's): the defaults
+    settings = getattr(config, "physics", None) or physics.Settings()
+    return physics.prepare(config.creature, settings, batch)
 
 
 def make_study(

@@ -36,6 +36,10 @@ def test_an_engine_holds_what_it_was_prepared_from():
     # its leaves are the home's arrays alone (the stepper is structure): jit takes it whole
     leaves = jax.tree.leaves(engine)
     assert len(leaves) == len(jax.tree.leaves(engine.physics.home)) == 5
+    # evaluate and simulate keep one engine for every batch size of such a backend
+    c = physics.Settings(impl="c")
+    assert rollout.engine(spec, c, 5) is rollout.engine(spec, c, 7) is rollout.engine(spec, c)
+    assert not physics.holds_batch(c)
 
 
 def test_unknown_settings_are_refused():

@@ -425,7 +425,8 @@ def test_mixing_versions_is_refused_in_one_line(tmp_path):
         [sys.executable, "-m", "evoloco.cli", *argv], cwd=ROOT, capture_output=True, text=True
     )
     assert proc.returncode == 1, proc.stderr
-    error = proc.stderr.strip().splitlines()
+    # older runs' config.yaml name creature.impl: a notice for each moved key, then the error
+    error = [ln for ln in proc.stderr.strip().splitlines() if " is now physics." not in ln]
     assert len(error) == 1 and "Pass --mix-versions" in error[0], proc.stderr
     assert "6ace8de27b2e7972e0785124fce44456d05424c5-dirty" in error[0]
     assert not (tmp_path / "page.md").exists()

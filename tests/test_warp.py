@@ -55,6 +55,7 @@ def test_a_warp_engine_holds_its_batch_and_refuses_another():
         rollout.episode_batch(engine, pop, np.zeros(4, np.int32), 5)
     with pytest.raises(ValueError, match="needs the batch size"):
         physics.prepare(SPEC, WARP)
+    assert physics.holds_batch(WARP) and rollout.engine(SPEC, WARP, 2).batch == 2
 
 
 def test_warp_matches_c_before_contact(model, population):

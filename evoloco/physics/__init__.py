@@ -20,12 +20,14 @@ from evoloco.physics.engine import (
     IMPLS,
     Engine,
     Settings,
+    holds_batch,
     prepare,
     resolve,
     with_model,
 )
 
 __all__ = [
-    "AUTO", "BACKENDS", "IMPLS", "Backend", "Engine", "Physics", "Settings", "c", "home_qpos",
-    "mjx_jax", "mjx_warp", "mujoco_c", "mujoco_rollout", "prepare", "resolve", "with_model",
+    "AUTO", "BACKENDS", "IMPLS", "Backend", "Engine", "Physics", "Settings", "c", "holds_batch",
+    "home_qpos", "mjx_jax", "mjx_warp", "mujoco_c", "mujoco_rollout", "prepare", "resolve",
+    "with_model",
 ]  # fmt: skip

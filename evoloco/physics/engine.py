@@ -121,6 +121,12 @@ def prepare(
     return Engine(Physics(model, backend.home(m, model, batch)), spec, settings, backend, m, batch)
 
 
+def holds_batch(settings: Settings) -> bool:
+    """Whether the backend of `settings` ("auto" resolved) keeps its batch of worlds in its home
+    state (Backend.home_axis), so that one of its Engines serves one batch size (MJX-Warp)."""
+    return BACKENDS[resolve(settings.impl)].home_axis is not None
+
+
 def with_model(engine: Engine, model) -> Engine:
     """`engine` with another device model of the same backend (e.g. mjx_warp.with_options of its
     own) and the home made again from it."""
