@@ -6,11 +6,11 @@
 #   bash benchmarks/gpu_thesis.sh start 480 OUT SITE     a new run in SITE/runs/thesis
 #   bash benchmarks/gpu_thesis.sh resume 540 OUT SITE    every later piece while the machine is warm
 #   bash benchmarks/gpu_thesis.sh carried 540 OUT SITE   on a fresh machine: the committed run
-#                                               (benchmarks/results/thesis_run/, which travels
+#                                               (benchmarks/results/thesis_warp/, which travels
 #                                               with the working tree) resumed
 # Each piece appends its wall time to the run's pieces.txt and brings the run directory back into
 # OUT, the call's output folder, as OUT/thesis_run.tgz.part-aa, -ab, ... (15 MB parts: join with
-# cat, then tar xzf). Commit it at once as benchmarks/results/thesis_run/
+# cat, then tar xzf). Commit it at once as benchmarks/results/thesis_warp/
 # (benchmarks/thesis_commit.sh).
 set -uo pipefail
 usage="usage: gpu_thesis.sh start|resume|carried SECONDS OUT SITE"
@@ -27,7 +27,7 @@ case "$1" in
       --set "physics.deterministic=$det") ;;
   resume) args=(study --resume "$run") ;;
   carried)
-    mkdir -p "$site/runs" && rm -rf "$run" && cp -r benchmarks/results/thesis_run "$run"
+    mkdir -p "$site/runs" && rm -rf "$run" && cp -r benchmarks/results/thesis_warp "$run"
     if ls "$run"/checkpoint.npz.part-* >/dev/null 2>&1; then
       cat "$run"/checkpoint.npz.part-* > "$run/checkpoint.npz" && rm "$run"/checkpoint.npz.part-*
     fi

@@ -1,9 +1,9 @@
 #!/usr/bin/env bash
 # Unpack a thesis piece that came back from the GPU machine (benchmarks/gpu_thesis.sh) into DEST,
-# benchmarks/results/thesis_run/ for the run directory that travels with the working tree to the
+# benchmarks/results/thesis_warp/ for the run directory that travels with the working tree to the
 # next machine: checkpoint.npz split in 15 MB parts where it is larger (the device's limit on a
 # file that comes back), history.json left out (history.npz holds it).
-#   bash benchmarks/thesis_commit.sh FILES benchmarks/results/thesis_run
+#   bash benchmarks/thesis_commit.sh FILES benchmarks/results/thesis_warp
 # FILES: the folder the call's files came back into (its files_at).
 set -euo pipefail
 [ $# -eq 2 ] || { echo "usage: thesis_commit.sh FILES DEST"; exit 2; }

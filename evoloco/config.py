@@ -47,7 +47,6 @@ import json
 import math
 import os
 import re
-import sys
 import types
 import typing
 from collections.abc import Iterable
@@ -61,6 +60,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator
 from evoloco.algorithms import ALGORITHMS, EVOSAX_PREFIX, THESIS_ALGORITHMS, lookup
 from evoloco.controllers import ARCHITECTURES
 from evoloco.creature import QuadrupedSpec
+from evoloco.logs import warn
 from evoloco.physics import Settings
 
 DEFAULT_ALGORITHMS = THESIS_ALGORITHMS
@@ -432,8 +432,9 @@ def _check_factories(config: Config) -> None:
 
 @functools.cache
 def notice(message: str) -> None:
-    """'evoloco: MESSAGE' on stderr, once per process (a config is read more than once)."""
-    sys.stderr.write(f"evoloco: {message}\n")
+    """`message` as a warning of the evoloco logger (logs.warn), once per process (a config is
+    read more than once)."""
+    warn(message)
 
 
 def moved_keys(data: dict[str, Any], quiet: bool = False) -> dict[str, Any]:

@@ -56,10 +56,9 @@ def test_old_keys_load_with_a_notice_naming_the_new_one(tmp_path, capsys):
     c = cfg.load_config(old)
     assert (c.physics.impl, c.physics.deterministic, c.creature.friction) == ("jax", "all", 0.5)
     err = capsys.readouterr().err.splitlines()
-    assert err == [
-        "evoloco: creature.impl is now physics.impl: read as physics.impl=jax",
-        "evoloco: creature.deterministic is now physics.deterministic: read as "
-        "physics.deterministic=all",
+    assert [line.removeprefix("evoloco: ") for line in err] == [
+        "creature.impl is now physics.impl: read as physics.impl=jax",
+        "creature.deterministic is now physics.deterministic: read as physics.deterministic=all",
     ]
     # the same study under its new keys: the same config, the same hashes
     new = cfg.load_config("quick", ["physics.impl=jax", "physics.deterministic=all",

@@ -18,6 +18,8 @@ from evoloco import creature, genome, physics, rollout, study
 from evoloco.physics import mjx_warp
 from tests.reference import c_distances, c_episode
 
+pytestmark = pytest.mark.slow  # MJX-Warp on the CPU (slow to compile)
+
 pytest.importorskip("warp")
 
 STEPS, N = 100, 16
