@@ -33,12 +33,12 @@ def old_hash(data: dict) -> str:
     return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()
 
 
-def test_the_physics_section_is_read_and_checked(capsys):
+def test_the_physics_section_is_read_and_checked(caplog):
     c = cfg.load_config("quick", ["physics.impl=jax", "physics.deterministic=all"])
     assert c.physics == physics.Settings(impl="jax", deterministic="all")
     assert "impl" not in cfg.to_dict(c)["creature"]
     assert cfg.to_dict(c)["physics"] == {"impl": "jax", "deterministic": "all", "threads": None}
-    assert capsys.readouterr().err == ""  # nothing old: no notice
+    assert caplog.messages == []  # nothing old: no notice
     for override, words in [
         ("physics.impl=cuda", "physics.impl must be one of ('auto', 'c', 'jax', 'warp'"),
         ("physics.deterministic=fast", "physics.deterministic must be one of"),
@@ -50,13 +50,12 @@ def test_the_physics_section_is_read_and_checked(capsys):
         assert words in str(err.value) and "\n" not in str(err.value), str(err.value)
 
 
-def test_old_keys_load_with_a_notice_naming_the_new_one(tmp_path, capsys):
+def test_old_keys_load_with_a_notice_naming_the_new_one(tmp_path, caplog):
     old = tmp_path / "old.yaml"
     old.write_text("base: quick\ncreature:\n  impl: jax\n  deterministic: all\n  friction: 0.5\n")
     c = cfg.load_config(old)
     assert (c.physics.impl, c.physics.deterministic, c.creature.friction) == ("jax", "all", 0.5)
-    err = capsys.readouterr().err.splitlines()
-    assert [line.removeprefix("evoloco: ") for line in err] == [
+    assert caplog.messages == [  # warnings of the evoloco logger: the command prints them
         "creature.impl is now physics.impl: read as physics.impl=jax",
         "creature.deterministic is now physics.deterministic: read as physics.deterministic=all",
     ]
@@ -96,7 +95,7 @@ def golden(tmp_path) -> Path:
     return Path(shutil.copytree(GOLDEN, tmp_path / "run"))
 
 
-def test_a_committed_run_from_before_the_section_still_matches_its_checkpoint(golden, capsys):
+def test_a_committed_run_from_before_the_section_still_matches_its_checkpoint(golden, caplog):
     recorded = yaml.safe_load((golden / rundir.CONFIG).read_text())
     assert "impl" in recorded["creature"] and "physics" not in recorded  # the old layout
     with np.load(golden / rundir.CHECKPOINT) as z:
@@ -104,7 +103,7 @@ def test_a_committed_run_from_before_the_section_still_matches_its_checkpoint(go
     assert old_hash(recorded) == stored  # the reference reads the run as its code did
     config = rundir.load_run_config(golden)
     assert config.physics.impl == recorded["creature"]["impl"]
-    assert "creature.impl is now physics.impl" in capsys.readouterr().err
+    assert "creature.impl is now physics.impl: read as physics.impl=c" in caplog.messages
     assert cfg.experiment_hash(config) == stored
     rundir.check_config_unchanged(golden, config)  # report and render take it
     # a resume may set physics.threads (no bit changes), not the backend
