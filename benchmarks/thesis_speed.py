@@ -134,7 +134,7 @@ def main(argv=None):
         result["rows"] = [watch(args.watch, args.generations)]
         emit(result, args.out)
         return result
-    overrides = ["creature.impl=c", *args.set]
+    overrides = ["physics.impl=c", *args.set]
     result = {**header("thesis_speed"), "overrides": overrides, "cpus": os.cpu_count(), "rows": []}
     for value in args.max_batch.split(","):
         max_batch = None if value == "default" else int(value)

@@ -21,7 +21,7 @@ import jax
 import jax.numpy as jnp
 
 from evoloco import config as config_mod
-from evoloco import devices, render, report, rollout, rundir, runner, study
+from evoloco import devices, physics, render, report, rollout, rundir, runner, study
 from evoloco.config import Config
 from evoloco.controllers import ARCHITECTURES
 from evoloco.genome import Genome
@@ -72,11 +72,12 @@ def make_evaluator(config: Config, architecture: str | int | None = None) -> Eva
       ValueError: an unknown architecture, or several in the config and none chosen; from
         evaluate, a population of another size than evolution.population.
     """
-    spec, evo = rollout.concrete(config.creature), config.evolution
+    evo = config.evolution
     code = _architecture(config, architecture)
     n, k = evo.population, evo.evaluations
     max_batch = config.run.max_batch or rollout.default_max_batch()
-    phys = rollout.physics(spec, rollout.batch_size(n * k, max_batch))
+    batch = rollout.batch_size(n * k, max_batch)
+    engine = physics.prepare(config.creature, config.physics, batch)  # once, for every call
     aggregate = {"mean": jnp.mean, "min": jnp.min}[evo.aggregate]
 
     def evaluate(population: Genome) -> tuple[jax.Array, jax.Array]:
@@ -88,11 +89,11 @@ def make_evaluator(config: Config, architecture: str | int | None = None) -> Eva
             )
         arch = jnp.full((n * k,), code, jnp.int32)
         if k == 1:
-            fit = rollout.episode_batches(phys, population, arch, evo.steps, spec, max_batch)
+            fit = rollout.episode_batches(engine, population, arch, evo.steps, max_batch)
             return study.objectives_of(fit), fit.failed
         # every genome k times, copy j rotated by j * n // k places (as make_study's evaluate)
         copies = jax.tree.map(lambda x: x[study.repeated_positions(n, k, jnp).ravel()], population)
-        fit = rollout.episode_batches(phys, copies, arch, evo.steps, spec, max_batch)
+        fit = rollout.episode_batches(engine, copies, arch, evo.steps, max_batch)
         copy_of = jnp.arange(k)[:, None], study.copy_places(n, k, jnp)
         per, failed = (x.reshape(k, n)[copy_of] for x in (fit.distance, fit.failed))
         failed = failed.any(0)

@@ -353,6 +353,7 @@ def _must_be_dir(run_dir: Path) -> None:
 
 
 EXTENDABLE = ("evolution", "generations")  # the one experiment key a resume may change: up
+FREE = ("physics", "threads")  # besides run.*, what a resume may change: no bit depends on it
 
 
 def load_run_config(run_dir: Path, overrides: list[str] = ()) -> Config:
@@ -365,11 +366,11 @@ def load_run_config(run_dir: Path, overrides: list[str] = ()) -> Config:
         raise RunDirError(f"{run_dir} is not a run directory: it has no {CONFIG}")
     for text in overrides:
         parts, _ = config_mod.parse_override(text)
-        if parts[0] != "run" and tuple(parts) != EXTENDABLE:
+        if parts[0] != "run" and tuple(parts) not in (EXTENDABLE, FREE):
             raise config_mod.ConfigError(
-                f"--set {text}: only run.* settings may change when resuming, and "
-                f"evolution.generations go up to extend the run (the rest of the config is fixed "
-                f"by {path})"
+                f"--set {text}: only run.* settings and physics.threads may change when resuming, "
+                f"and evolution.generations go up to extend the run (the rest of the config is "
+                f"fixed by {path})"
             )
     config = config_mod.load_config(path, overrides)  # errors in the file name the file
     own = config_mod.load_config(path).evolution.generations
@@ -464,10 +465,7 @@ def save_checkpoint(
 
 def _experiment(config: Config) -> dict[str, Any]:
     """What experiment_hash covers, as plain values."""
-    d = config_mod.to_dict(config)
-    d.pop("run")
-    d["evolution"].pop("generations")
-    return d
+    return config_mod.experiment_dict(config)
 
 
 def _flat(d: Any, prefix: str = "") -> dict[str, Any]:
@@ -528,7 +526,9 @@ def verify_setup(run_dir: Path, config: Config) -> None:
         )
         if stored == given:
             continue
-        was, now = _flat(values), _flat(_experiment(config))
+        # a run from before issue 38 names the physics keys at their old places
+        was = _flat(config_mod.moved_keys(values, quiet=True))
+        now = _flat(_experiment(config))
         changed = [k for k in sorted(set(was) | set(now)) if was.get(k) != now.get(k)]
         what = (
             f": {changed[0]} is {_short(now.get(changed[0]))} there, "

@@ -17,7 +17,7 @@ import pytest
 
 import evoloco
 from evoloco import config as config_mod
-from evoloco import genome, rollout
+from evoloco import creature, genome, rollout
 from tests.reference import c_distances
 
 REPO = Path(__file__).resolve().parent.parent
@@ -26,7 +26,7 @@ SMALL = [
     f"evolution.population={N}",
     f"evolution.steps={STEPS}",
     "study.architectures=[NNType3]",
-    "creature.impl=c",
+    "physics.impl=c",
 ]
 
 
@@ -89,8 +89,8 @@ def test_the_evaluator_is_plain_mujoco(config, population, evaluated):
     """f1 of the C reference (its controller in float64: close, not equal), f2 the switches on."""
     objectives, failed = evaluated
     assert objectives.shape == (N, 2) and objectives.dtype == np.float32 and failed.shape == (N,)
-    spec = rollout.concrete(config.creature)
-    reference = c_distances(rollout.mj_model(spec), population, 3, STEPS, spec.substeps)
+    spec = config.creature
+    reference = c_distances(creature.build_model(spec), population, 3, STEPS, spec.substeps)
     np.testing.assert_allclose(-objectives[:, 0], reference, atol=2e-3)
     assert np.abs(-objectives[:, 0] - reference).max() < 0.1 * reference.max()
     np.testing.assert_array_equal(objectives[:, 1], np.asarray(population.rho).sum(-1))
@@ -139,10 +139,10 @@ def test_the_docs_loop_runs_as_written_and_evolves(capsys):
     assert best == sorted(best)  # SPANN keeps its non-dominated set: the best f1 never drops
     assert all(1 <= int(front) <= 16 for _, _, front in lines)  # f2 takes 16 values, 0..15
     # the best genome as evolution scored it, replayed in plain MuJoCo (C, float64 controller)
-    state, spec = space["state"], rollout.concrete(space["config"].creature)
+    state, spec = space["state"], space["config"].creature
     k = int(np.argmin(np.asarray(state.objectives[:, 0])))
     one = jax.tree.map(lambda x: x[k : k + 1], state.population)
-    replayed = c_distances(rollout.mj_model(spec), one, 3, 100, spec.substeps)[0]
+    replayed = c_distances(creature.build_model(spec), one, 3, 100, spec.substeps)[0]
     assert abs(replayed - best[-1]) < 0.1 * best[-1], (replayed, best[-1])
     assert best[-1] == pytest.approx(float(-state.objectives[k, 0]))
 
