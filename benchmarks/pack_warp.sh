@@ -3,8 +3,9 @@
 # machine with Python 3.12, jax preinstalled and no registry, that takes at most 64 MiB per call
 # (../shared/GPU.md, benchmarks/NOTES.md "The 4.1 stack on a GPU"). Everything goes into one
 # tar.xz of what pip would install, without warp's CPU backend, examples and tests and without
-# MJX's test data, split into two parts (56 MB and about 30 MB: DEST/xaa, DEST/xab) and its
-# sha256 (DEST/sha256). Each device call carries one part (benchmarks/gpu_stack.sh joins and
+# MJX's test data, split into two parts (44 MB and about 42 MB: DEST/xaa, DEST/xab; each with the
+# working tree, the CPU thesis run's checkpoint of 6-12 MB included, under the 64 MiB a call
+# carries) and its sha256 (DEST/sha256). Each device call carries one part (benchmarks/gpu_stack.sh joins and
 # unpacks them; it reads them from .stack/). DEST must be git-ignored (.git/info/exclude or
 # .gitignore). Run from the repository root:
 #   bash benchmarks/pack_warp.sh .stack
@@ -24,6 +25,6 @@ rm -rf "$tmp"/site/warp/examples "$tmp"/site/warp/tests "$tmp"/site/warp/bin/war
 rm -rf "$dest" && mkdir -p "$dest"
 tar cf - -C "$tmp/site" . | xz -9e -T0 > "$tmp/stack.tar.xz"
 sha256sum "$tmp/stack.tar.xz" | cut -d' ' -f1 > "$dest/sha256"
-split -b 56000000 "$tmp/stack.tar.xz" "$dest/x"
+split -b 44000000 "$tmp/stack.tar.xz" "$dest/x"
 rm -rf "$tmp"
 ls -l "$dest"
