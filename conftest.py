@@ -1,14 +1,42 @@
-"""Suite-wide collection rules (tests/ and notebooks/): the notebooks belong to the slow tier, and
-tests marked multihost are deselected unless the -m expression names them
+"""Suite-wide collection rules (tests/ and notebooks/): the notebooks and the tests of SLOW belong
+to the slow tier (beside the files marked slow as a whole: the CLI and fault subprocesses, Warp,
+sharding), and tests marked multihost are deselected unless the -m expression names them
 (`pytest -m multihost tests/test_sharding.py`)."""
 
 import pytest
+
+# Tests that build and run studies or compile MJX-JAX's step: tens of seconds each on 2 cores
+# (benchmarks/results/test_tiers_cpu.json has every test's time). Node ids, or their beginnings.
+SLOW = (
+    "tests/test_algorithms.py::test_zdt1_hypervolume_close_to_nsga2",
+    "tests/test_algorithms.py::test_selection_of_each_algorithm",
+    "tests/test_algorithms.py::test_selection_matches_brute_force",
+    "tests/test_algorithms.py::test_spann_keeps_a_16_point_front_at_population_30",
+    "tests/test_baselines.py::test_zdt1_hypervolume_close_to_pymoo",
+    "tests/test_baselines.py::test_next_population_is_the_reference_selection",
+    "tests/test_baselines.py::test_vmapped_lanes_equal_single_runs",
+    "tests/test_baselines.py::test_study_",
+    "tests/test_evosax.py::test_study_",
+    "tests/test_evosax.py::test_switches_on_or_evolved_from_extra_parameters",
+    "tests/test_evosax.py::test_every_strategy_runs_and_its_archive_never_worsens",
+    "tests/test_mujoco_rollout.py::test_a_study_runs_on_it_from_the_command_line",
+    "tests/test_physics.py::test_mjx_",
+    "tests/test_study.py::test_history_shapes",
+    "tests/test_study.py::test_best_f1_never_drops_and_rises_for_every_algorithm",
+    "tests/test_study.py::test_seeds_pair_up_across_experiments",
+    "tests/test_study.py::test_rates_stay_in_unit_interval",
+    "tests/test_study.py::test_rate_shares_of_the_final_population",
+    "tests/test_study.py::test_chunked_run_equals_one_run_and_does_not_compile_again",
+    "tests/test_study.py::test_best_genomes",
+    "tests/test_study.py::test_repeated_evaluations_aggregate_the_copies",
+    "tests/test_tables.py::test_tiny_thesis_small_report_has_every_table",
+)
 
 
 @pytest.hookimpl(tryfirst=True)
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     for item in items:
-        if item.path.suffix == ".ipynb":
+        if item.path.suffix == ".ipynb" or item.nodeid.startswith(SLOW):
             item.add_marker(pytest.mark.slow)
     if "multihost" in (config.option.markexpr or ""):
         return

@@ -55,7 +55,7 @@ def test_check_memory_refuses_in_one_line(monkeypatch):
     x = jax.ShapeDtypeStruct((N,), jnp.float32)
     compiled = {"generation 0": jax.jit(functools.partial(jnp.multiply, 2.0)).lower(x).compile()}
     config = types.SimpleNamespace(
-        evolution=types.SimpleNamespace(population=30),
+        evolution=types.SimpleNamespace(population=30, num_hidden=15),
         study=types.SimpleNamespace(seeds=(0, 1), architectures=("NNType0",), algorithms=("pde",)),
     )
     monkeypatch.setenv("EVOLOCO_MEMORY_LIMIT", "64M")
