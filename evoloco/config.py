@@ -1,9 +1,12 @@
 """Configuration: frozen pydantic models loaded from YAML and validated on load.
 
-A config file has up to six top-level sections, each optional (missing keys keep their defaults;
+A config file has up to seven top-level sections, each optional (missing keys keep their defaults;
 a section left empty, which YAML reads as null, counts as missing: its keys come from the base):
 
-    creature:   fields of evoloco.creature.QuadrupedSpec (morphology and physics options)
+    creature:   fields of evoloco.creature.QuadrupedSpec (morphology and simulation options)
+    physics:    fields of evoloco.physics.Settings (impl, deterministic, threads: which backend
+                simulates the creature, and how; creature.impl and creature.deterministic, their
+                names before, still load, with a notice)
     evolution:  population, generations, steps, num_hidden
     study:      seeds, architectures, algorithms (the experiments run side by side)
     algorithms: {name: {option: value}} fields of evoloco.algorithms.lookup(name).options
@@ -54,18 +57,26 @@ import pydantic
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
+from evoloco import yamlio
 from evoloco.algorithms import (
     ALGORITHMS,
     EVOSAX_PREFIX,
     THESIS_ALGORITHMS,
     WeightedSumOptions,
+    evosax_names,
     lookup,
 )
 from evoloco.controllers import ARCHITECTURES
 from evoloco.creature import QuadrupedSpec
+from evoloco.logs import warn
+from evoloco.physics import Settings
 
 DEFAULT_ALGORITHMS = THESIS_ALGORITHMS
-SECTIONS = ("creature", "evolution", "study", "algorithms", "run")
+SECTIONS = ("creature", "physics", "evolution", "study", "algorithms", "run")
+# keys that moved (issue 38): their old place -> their section now, the same name
+MOVED = {("creature", "impl"): "physics", ("creature", "deterministic"): "physics"}
+# what experiment_hash leaves out of the physics section: it changes no bit of the results
+UNHASHED_PHYSICS = ("threads",)
 NUM_OBJECTIVES = 2  # the study's objectives: -f1 (distance) and f2 (hidden units used)
 NAME_MAX = 255  # bytes in one file name (Linux, macOS)
 INT32 = 2**31  # integers that end up as int32 values on the device stay below this
@@ -80,14 +91,37 @@ class ConfigError(ValueError):
     """A config that cannot be used; the message names the key and what is allowed."""
 
 
+def closest(name: str, allowed: Iterable[str]) -> str | None:
+    """The allowed name closest to `name`, ignoring case (nntype0 -> NNType0); None: none close."""
+    by_case = {a.lower(): a for a in allowed}
+    close = difflib.get_close_matches(str(name).lower(), list(by_case), n=1)
+    return by_case[close[0]] if close else None
+
+
+def _lookup(name: str) -> Any:
+    """lookup(name), its unknown-name error with the closest name ignoring case."""
+    try:
+        return lookup(name)
+    except ValueError as err:
+        message = str(err)
+        if not message.startswith("unknown algorithm"):
+            raise
+        known = (*ALGORITHMS, *(evosax_names() or ()))
+        close = closest(name, known)
+        message = re.sub(r" Did you mean '[^']*'\?", "", message)
+        if close:
+            message = message.replace(". Allowed:", f". Did you mean '{close}'? Allowed:", 1)
+        raise ValueError(message) from None
+
+
 def _names(values: tuple[str, ...], allowed: tuple[str, ...]) -> None:
     """Raise ValueError unless `values` is a non-empty list of allowed names without repeats."""
     if not values:
         raise ValueError(f"must be a non-empty list from {', '.join(allowed)}")
     for value in values:
         if value not in allowed:
-            close = difflib.get_close_matches(value, allowed, n=1)
-            hint = f" Did you mean '{close[0]}'?" if close else ""
+            close = closest(value, allowed)
+            hint = f" Did you mean '{close}'?" if close else ""
             raise ValueError(f"unknown name {_show(value)}.{hint} Allowed: {', '.join(allowed)}")
     if len(set(values)) != len(values):
         raise ValueError("must be a list without repeats")
@@ -144,10 +178,17 @@ class StudyConfig(BaseModel):
                 f"must be a non-empty list of {', '.join(ALGORITHMS)}, evosax.<strategy>"
             )
         for name in names:
-            lookup(name)  # its error names every allowed name (or how to install evosax)
+            _lookup(name)  # its error names every allowed name (or how to install evosax)
         if len(set(names)) != len(names):
             raise ValueError("must be a list without repeats")
         return names
+
+
+def _control(text: str) -> str:
+    """The first control character of `text` (a newline would split the log lines; NUL ends a
+    path), named; "" for none."""
+    found = next((c for c in text if ord(c) < 32 or ord(c) == 127), None)
+    return "" if found is None else {"\0": "a NUL", "\n": "a newline"}.get(found, repr(found))
 
 
 class RunConfig(BaseModel):
@@ -190,8 +231,10 @@ class RunConfig(BaseModel):
     def _folder_name(cls, name: str | None) -> str | None:
         if name is not None and (not name or "/" in name or name in (".", "..")):
             raise ValueError("must be null or a folder name without '/'")
-        if name is not None and "\0" in name:
-            raise ValueError("must be a folder name without a NUL character")
+        if name is not None and _control(name):
+            raise ValueError(
+                f"must be a folder name without control characters (it has {_control(name)})"
+            )
         if name is not None and len(os.fsencode(name)) > NAME_MAX:
             raise ValueError(f"must be a folder name of at most {NAME_MAX} bytes")
         return name
@@ -199,8 +242,10 @@ class RunConfig(BaseModel):
     @field_validator("out_dir")
     @classmethod
     def _folder_path(cls, out_dir: str) -> str:
-        if "\0" in out_dir:
-            raise ValueError("must be a folder path without a NUL character")
+        if _control(out_dir):
+            raise ValueError(
+                f"must be a folder path without control characters (it has {_control(out_dir)})"
+            )
         return out_dir
 
 
@@ -210,6 +255,7 @@ class Config(BaseModel):
     model_config = STRICT
 
     creature: QuadrupedSpec = QuadrupedSpec()
+    physics: Settings = Settings()
     evolution: EvolutionConfig = EvolutionConfig()
     study: StudyConfig = StudyConfig()
     algorithms: dict[str, dict[str, Any]] = {}
@@ -218,6 +264,11 @@ class Config(BaseModel):
 
 
 # ----------------------------------------------------------------------------- messages
+
+
+def clip(text: str, most: int = 80) -> str:
+    """`text` cut to `most` characters (with an ellipsis): a long --set is not echoed whole."""
+    return text if len(text) <= most else text[: most - 3] + "..."
 
 
 def _show(value: Any) -> str:
@@ -239,11 +290,11 @@ def _yaml_type(value: Any) -> str:
 def _unknown(key: str, allowed: Iterable[str], what: str = "key") -> ConfigError:
     allowed = list(allowed)
     parent, _, leaf = key.rpartition(".")
-    close = difflib.get_close_matches(leaf, allowed, n=1)
-    hint = f" Did you mean '{close[0]}'?" if close else ""
-    where = f" in '{parent}'" if parent else ""
+    close = closest(leaf, allowed)
+    hint = f" Did you mean '{close}'?" if close else ""
+    where = f" in '{clip(parent)}'" if parent else ""
     return ConfigError(
-        f"unknown {what} '{key}'.{hint} Allowed{where}: {', '.join(allowed) or '(none)'}"
+        f"unknown {what} '{clip(key)}'.{hint} Allowed{where}: {', '.join(allowed) or '(none)'}"
     )
 
 
@@ -386,7 +437,7 @@ def _algorithm_options(name: str, given: Any) -> dict[str, Any]:
     """The options given for one algorithm, validated against lookup(name).options."""
     key = f"algorithms.{name}"
     try:
-        options_type = lookup(name).options
+        options_type = _lookup(name).options
     except (ValueError, ImportError) as err:
         raise ConfigError(f"{key}: {err}") from None
     given = {} if given is None else given
@@ -427,8 +478,43 @@ def _check_factories(config: Config) -> None:
             ) from None
 
 
+@functools.cache
+def notice(message: str) -> None:
+    """`message` as a warning of the evoloco logger (logs.warn), once per process (a config is
+    read more than once)."""
+    warn(message)
+
+
+def moved_keys(data: dict[str, Any], quiet: bool = False) -> dict[str, Any]:
+    """`data` (plain config sections) with the keys of MOVED at their new place, a one-line
+    notice for each (unless `quiet`); a key given at both places with two values is refused."""
+    old = data.get("creature")
+    if not isinstance(old, dict) or not any((("creature", k) in MOVED) for k in old):
+        return data
+    data = {**data, "creature": dict(old)}
+    for (section, key), new in MOVED.items():
+        if key not in data[section]:
+            continue
+        value = data[section].pop(key)
+        given = data.get(new)
+        if given is not None and not isinstance(given, dict):
+            continue  # validation names the section that is no mapping
+        target = dict(given or {})
+        if key in target and target[key] != value:
+            raise ConfigError(
+                f"{section}.{key} is the old name of {new}.{key}, and the two differ "
+                f"({_show(value)}, {_show(target[key])}): give {new}.{key} alone"
+            )
+        target[key] = value
+        data[new] = target
+        if not quiet:
+            notice(f"{section}.{key} is now {new}.{key}: read as {new}.{key}={value}")
+    return data
+
+
 def _from_dict(data: dict[str, Any]) -> Config:
     """Validate plain YAML data (no sweep) into a Config."""
+    data = moved_keys(data)
     for key in data:
         if key not in SECTIONS:
             raise _unknown(
@@ -448,17 +534,62 @@ def _from_dict(data: dict[str, Any]) -> Config:
     algorithms = {name: _algorithm_options(name, opts) for name, opts in (given or {}).items()}
     config = config.model_copy(update={"algorithms": algorithms})
     _check_creature_integers(config.creature)
+    _check_float32(config)
     _check_factories(config)
     return config
 
 
+# the most physics steps per control step and solver iterations per physics step: past these a
+# generation takes days (the defaults are 4, 20 and 10; MuJoCo's own 100 and 50)
+CREATURE_MOST = {"substeps": 1000, "iterations": 1000, "ls_iterations": 1000}
+
+
 def _check_creature_integers(spec: QuadrupedSpec) -> None:
-    """The creature's integers (substeps, solver iterations) go to MuJoCo and the device as int32:
-    refuse what does not fit instead of failing in generation 0."""
+    """The creature's integers (substeps, solver iterations) go to MuJoCo and the device as int32,
+    and multiply the work of every evaluation: refuse what does not fit, or CREATURE_MOST,
+    instead of failing in generation 0 or running it for days."""
     for f in dataclasses.fields(spec):
         value = getattr(spec, f.name)
         if isinstance(value, int) and not isinstance(value, bool) and value >= INT32:
             raise ConfigError(f"creature.{f.name} must be an integer < 2^31, got {_show(value)}")
+        most = CREATURE_MOST.get(f.name)
+        if most is not None and value > most:
+            raise ConfigError(
+                f"creature.{f.name} must be an integer <= {most}, got {_show(value)}: each of "
+                "them multiplies the physics of every evaluation (a generation would take days)"
+            )
+
+
+F32_MAX = 3.4028234663852886e38  # the largest finite float32
+F32_SMALLEST = 2.0**-149  # the smallest float32 above 0; half of it and less round to 0
+
+
+def _float32_problem(value: Any, key: str) -> str | None:
+    """The message for a number the device's float32 turns into inf or 0; None where it fits."""
+    if isinstance(value, dict):
+        found = (_float32_problem(v, f"{key}.{k}") for k, v in value.items())
+        return next((m for m in found if m), None)
+    if isinstance(value, (list, tuple)):
+        found = (_float32_problem(v, key) for v in value)
+        return next((m for m in found if m), None)
+    if not isinstance(value, float) or not math.isfinite(value):
+        return None
+    if abs(value) > F32_MAX or 0 < abs(value) < F32_SMALLEST:
+        return (
+            f"{key} must be a number float32 holds (0, or a magnitude in [1.4e-45, 3.4e38]: the "
+            f"device computes in float32, where it would be {'inf' if value else 0}), got "
+            f"{_show(value)}"
+        )
+    return None
+
+
+def _check_float32(config: Config) -> None:
+    """Refuse a float of the experiment that float32 makes inf or 0 (1e308, 1e-300)."""
+    data = to_dict(config)
+    for section in ("creature", "evolution", "algorithms"):
+        message = _float32_problem(data[section], section)
+        if message:
+            raise ConfigError(message)
 
 
 # ----------------------------------------------------------------------------- loading
@@ -497,60 +628,31 @@ def resolve_config_path(path_or_name: str | os.PathLike) -> Path:
     raise ConfigError(f"config file not found: '{text}'.{hint}")
 
 
-class _UniqueKeyLoader(yaml.SafeLoader):
-    """yaml.SafeLoader that refuses a mapping with the same key twice."""
-
-    def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict:
-        seen = set()
-        for key_node, _ in node.value:
-            key = self.construct_object(key_node, deep=True)
-            if key in seen:
-                raise yaml.constructor.ConstructorError(
-                    None, None, f"duplicate key {_show(key)}", key_node.start_mark
-                )
-            seen.add(key)
-        return super().construct_mapping(node, deep=deep)
-
-
-# YAML 1.2 floats: PyYAML (YAML 1.1) wants a dot in a float, so that 2e-4 would be a string.
-# The loader reads them as numbers and the dumper quotes a string that looks like one.
-FLOAT_1_2 = re.compile(
-    r"""^(?:[-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+]?[0-9]+)?
-    |[-+]?(?:[0-9][0-9_]*)(?:[eE][-+]?[0-9]+)
-    |\.[0-9_]+(?:[eE][-+]?[0-9]+)?
-    |[-+]?\.(?:inf|Inf|INF)
-    |\.(?:nan|NaN|NAN))$""",
-    re.X,
-)
-_UniqueKeyLoader.add_implicit_resolver("tag:yaml.org,2002:float", FLOAT_1_2, list("-+0123456789."))
-
-
-class _Dumper(yaml.SafeDumper):
-    """yaml.SafeDumper that quotes what _UniqueKeyLoader would read as a float."""
-
-
-_Dumper.add_implicit_resolver("tag:yaml.org,2002:float", FLOAT_1_2, list("-+0123456789."))
-
-
-def _parse_yaml(text: str) -> Any:
-    return yaml.load(text, Loader=_UniqueKeyLoader)  # a SafeLoader subclass
-
-
 def read_yaml(path: Path) -> dict[str, Any]:
+    """A config file's mapping; ConfigError for one that is unreadable, larger than
+    yamlio.MAX_FILE_BYTES (read no further: /dev/zero ends), not YAML, empty or not a mapping."""
     try:
-        text = Path(path).read_text(encoding="utf-8")
+        with open(path, "rb") as f:
+            raw = f.read(yamlio.MAX_FILE_BYTES + 1)
+        if len(raw) > yamlio.MAX_FILE_BYTES:
+            raise ConfigError(
+                f"config '{path}' is larger than {yamlio.MAX_FILE_BYTES // 2**20} MiB (a config "
+                "is a few KB): give the YAML file itself"
+            )
+        text = raw.decode("utf-8")
     except IsADirectoryError:
         raise ConfigError(f"cannot read config '{path}': it is a directory") from None
     except (OSError, UnicodeDecodeError) as err:
         reason = err.strerror if isinstance(err, OSError) and err.strerror else str(err)
         raise ConfigError(f"cannot read config '{path}': {reason}") from None
     try:
-        data = _parse_yaml(text)
+        data = yamlio.load(text)
     except yaml.YAMLError as err:
         mark = getattr(err, "problem_mark", None)
         where = f" (line {mark.line + 1}, column {mark.column + 1})" if mark else ""
         problem = getattr(err, "problem", None) or str(err).splitlines()[0]
-        raise ConfigError(f"config '{path}' is not valid YAML{where}: {problem}") from None
+        what = "is refused" if isinstance(err, yamlio.Refused) else "is not valid YAML"
+        raise ConfigError(f"config '{path}' {what}{where}: {problem}") from None
     if data is None:
         raise ConfigError(
             f"config '{path}' is empty: give at least one of the sections {', '.join(SECTIONS)} "
@@ -569,14 +671,14 @@ def parse_override(text: str) -> tuple[list[str], Any]:
     key, sep, raw = text.partition("=")
     key = key.strip()
     if not sep or not key:
-        raise ConfigError(f"override '{text}' must look like section.key=value")
+        raise ConfigError(f"override '{clip(text)}' must look like section.key=value")
     parts = key.split(".")
     if any(not p for p in parts):
-        raise ConfigError(f"override '{text}': malformed key '{key}'")
+        raise ConfigError(f"override '{clip(text)}': malformed key '{key}'")
     try:
-        value = _parse_yaml(raw) if raw.strip() else None
+        value = yamlio.load(raw) if raw.strip() else None
     except yaml.constructor.ConstructorError as err:
-        raise ConfigError(f"override '{text}': {err.problem}") from None
+        raise ConfigError(f"override '{clip(text)}': {err.problem}") from None
     except yaml.YAMLError:
         value = raw  # not YAML: take it as a plain string
     return parts, value
@@ -588,18 +690,22 @@ def _apply_override(data: dict[str, Any], parts: list[str], value: Any, text: st
         raise _unknown(parts[0], allowed_top, what="section")
     if parts[0] == "sweep":
         if len(parts) < 3:
-            raise ConfigError(f"override '{text}': sweep keys look like sweep.section.key=[...]")
+            raise ConfigError(
+                f"override '{clip(text)}': sweep keys look like sweep.section.key=[...]"
+            )
         data.setdefault("sweep", {})
         if not isinstance(data["sweep"], dict):
             raise ConfigError("sweep: expected a mapping {section.key: [values]}")
         data["sweep"][".".join(parts[1:])] = value
         return
     if len(parts) == 1:
-        raise ConfigError(f"override '{text}': name a key inside '{parts[0]}', e.g. {parts[0]}.x=1")
+        raise ConfigError(
+            f"override '{clip(text)}': name a key inside '{parts[0]}', e.g. {parts[0]}.x=1"
+        )
     if parts[0] == "algorithms":
         parts = _algorithm_key(parts, text)
     if len(parts) > (3 if parts[0] == "algorithms" else 2):
-        raise ConfigError(f"override '{text}': '{'.'.join(parts)}' is nested too deep")
+        raise ConfigError(f"override '{clip(text)}': '{'.'.join(parts)}' is nested too deep")
     node = data
     for i, part in enumerate(parts[:-1]):
         child = node.get(part)
@@ -619,7 +725,7 @@ def _algorithm_key(parts: list[str], text: str) -> list[str]:
         return parts
     if len(parts) == 2:
         raise ConfigError(
-            f"override '{text}': name a strategy, e.g. algorithms.evosax.cma_es.std_init=0.3 "
+            f"override '{clip(text)}': name a strategy, e.g. algorithms.evosax.cma_es.std_init=0.3 "
             "(algorithms.evosax.<strategy>.<option>)"
         )
     return [parts[0], f"{EVOSAX_PREFIX}{parts[2]}", *parts[3:]]
@@ -674,9 +780,20 @@ def _merged(under: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
 
 
 def _file_data(path: Path) -> dict[str, Any]:
-    """A config file's sections, with those it does not name from its base (recursively)."""
+    """A config file's sections, with those it does not name from its base (recursively).
+
+    A section left empty (null) in a config without a base is refused: it would silently run the
+    built-in defaults, the thesis-size study."""
     data: dict[str, Any] = {}
-    for _, sections in reversed(config_chain(path)):
+    chain = config_chain(path)
+    empty = [k for k in SECTIONS if k in chain[0][1] and chain[0][1][k] is None]
+    if len(chain) == 1 and empty:
+        raise ConfigError(
+            f"{path}: section '{empty[0]}' is empty and the config names no base to fill it, so "
+            "the built-in defaults (the thesis study, hours on a GPU) would run: give its keys, "
+            f"name a base (e.g. base: quick), or write `{empty[0]}: {{}}` for the defaults"
+        )
+    for _, sections in reversed(chain):
         data = _merged(data, sections)
     return data
 
@@ -719,12 +836,17 @@ def _load_data(
     return file_data, data, path
 
 
+def _json(data: Any) -> str:
+    """data as canonical JSON: 30 and 30.0 differ (in Python they are equal)."""
+    return json.dumps(data, sort_keys=True)
+
+
 def _validate(data: dict, file_data: dict, path: Path | None) -> Config:
     """_from_dict(data); an error that the file alone already has is prefixed with its path."""
     try:
         return _from_dict(data)
     except ConfigError as err:
-        if path is not None and data != file_data:
+        if path is not None and _json(data) != _json(file_data):
             try:
                 _from_dict(file_data)
             except ConfigError as file_err:
@@ -765,8 +887,12 @@ def load_sweep(
     """
     file_data, data, path = _load_data(path_or_name, overrides)
     sweep = data.pop("sweep", None) or {}
-    file_data.pop("sweep", None)
+    file_sweep = file_data.pop("sweep", None)
     where = f"{path}: " if path is not None else ""
+    # a sweep point's error is the file's only where the sweep and the rest are the file's own
+    point_where = (
+        where if _json(sweep) == _json(file_sweep or {}) and _json(data) == _json(file_data) else ""
+    )
     if not isinstance(sweep, dict):
         raise ConfigError(f"{where}sweep: expected a mapping {{section.key: [values]}}")
     if not sweep:
@@ -805,7 +931,7 @@ def load_sweep(
         try:
             points.append((label, _from_dict(point)))
         except ConfigError as err:
-            raise ConfigError(f"{where}sweep point {label}: {err}") from None
+            raise ConfigError(f"{point_where}sweep point {clip(label)}: {err}") from None
     return points
 
 
@@ -845,10 +971,42 @@ def parse_bytes(text: str) -> int | str:
     return int(value) if math.isfinite(value) and value == int(value) else text
 
 
+GL_BACKENDS = ("egl", "osmesa", "glfw")  # MUJOCO_GL values MuJoCo knows
+GL_OFF = ("", "disable", "disabled", "off", "false", "0")  # no backend asked for: try them all
+
+
+def gl_backend(env: dict[str, str] | None = None) -> str:
+    """The OpenGL backend asked for (MUJOCO_GL, which evoloco.cli keeps in EVOLOCO_MUJOCO_GL),
+    lower-case; "" where none is; ConfigError for one MuJoCo does not know."""
+    env = os.environ if env is None else env
+    name = "EVOLOCO_MUJOCO_GL" if "EVOLOCO_MUJOCO_GL" in env else "MUJOCO_GL"
+    text = env.get(name, "")
+    if text.lower() in GL_OFF:
+        return ""
+    if text.lower() not in GL_BACKENDS:
+        raise ConfigError(
+            f"MUJOCO_GL must be one of {', '.join(GL_BACKENDS)} (or unset: evoloco tries egl, "
+            f"then osmesa), got {clip(text)!r}"
+        )
+    return text.lower()
+
+
+def _check_unrecorded(env: dict[str, str]) -> None:
+    """The variables that steer no result (so are not recorded): the compile cache, OpenGL."""
+    cache = env.get("EVOLOCO_COMPILE_CACHE", "")
+    if cache not in ("", "0", "1"):
+        raise ConfigError(
+            f"EVOLOCO_COMPILE_CACHE must be 1 (keep compiled programs, the default) or 0 (off), "
+            f"got {clip(cache)!r}"
+        )
+    gl_backend(env)
+
+
 def environment(env: dict[str, str] | None = None) -> Environment:
     """The EVOLOCO_* settings of `env` (default os.environ), validated; ConfigError names the
-    variable and what it takes."""
+    variable and what it takes. EVOLOCO_COMPILE_CACHE and MUJOCO_GL are checked too."""
     env = os.environ if env is None else env
+    _check_unrecorded(env)
     given: dict[str, Any] = {}
     for name in Environment.model_fields:
         text = env.get(name, "")
@@ -879,7 +1037,9 @@ def to_dict(config: Config) -> dict[str, Any]:
 
 
 def to_yaml(config: Config) -> str:
-    return yaml.dump(to_dict(config), Dumper=_Dumper, sort_keys=False, default_flow_style=None)
+    return yaml.dump(
+        to_dict(config), Dumper=yamlio.Dumper, sort_keys=False, default_flow_style=None
+    )
 
 
 def from_dict(data: dict[str, Any]) -> Config:
@@ -891,21 +1051,43 @@ def _hash(data: dict[str, Any]) -> str:
     return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()
 
 
-def config_hash(config: Config) -> str:
-    """sha256 of everything that determines the results (all sections but `run`)."""
+def results_dict(config: Config) -> dict[str, Any]:
+    """Everything that determines the results, as plain values: all sections but `run` and the
+    physics keys of UNHASHED_PHYSICS."""
     d = to_dict(config)
     d.pop("run")
+    for key in UNHASHED_PHYSICS:
+        d["physics"].pop(key)
+    return d
+
+
+def _hashed(d: dict[str, Any]) -> str:
+    """The hash of a results_dict, with the keys of MOVED at their old places, where every run
+    before issue 38 hashed them: an older run's checkpoint matches its config.yaml still."""
+    d = {**d, **{k: dict(v) for k, v in d.items() if isinstance(v, dict)}}
+    for (section, key), new in MOVED.items():
+        d[section][key] = d[new].pop(key)
+    if not d["physics"]:
+        d.pop("physics")
     return _hash(d)
+
+
+def config_hash(config: Config) -> str:
+    """sha256 of everything that determines the results (results_dict)."""
+    return _hashed(results_dict(config))
+
+
+def experiment_dict(config: Config) -> dict[str, Any]:
+    """What experiment_hash covers: results_dict less evolution.generations (keys come from
+    (seed, generation), so a run's first G generations do not depend on how many follow)."""
+    d = results_dict(config)
+    d["evolution"].pop("generations")
+    return d
 
 
 def experiment_hash(config: Config) -> str:
-    """sha256 of everything that determines each generation's results: config_hash's less
-    evolution.generations (keys come from (seed, generation), so a run's first G generations do
-    not depend on how many follow)."""
-    d = to_dict(config)
-    d.pop("run")
-    d["evolution"].pop("generations")
-    return _hash(d)
+    """sha256 of everything that determines each generation's results (experiment_dict)."""
+    return _hashed(experiment_dict(config))
 
 
 def replace(config: Config, **sections: dict[str, Any]) -> Config:

@@ -68,26 +68,31 @@ def simulate(res: RunResults, index: tuple[int, int, int]) -> rollout.Trajectory
     g = Genome(*(jnp.asarray(best[k][a, t, s]) for k in Genome._fields))
     rollout.check_genomes(g, batched=False)
     arch = jnp.asarray(int(controllers.NNType[f"TYPE{res.architectures[t][-1]}"]), jnp.int32)
-    spec = rollout.concrete(res.config.creature)
-    phys = rollout.physics(spec, 1)
+    eng = engine(res)
     shapes = tuple((x.shape, x.dtype.name) for x in g)
     replays = res.final_best().size  # every experiment's best, replayed by one program
-    return _program(spec, res.config.evolution.steps, shapes, replays)(phys, g, arch)
+    return _program(eng, res.config.evolution.steps, shapes, replays)(eng, g, arch)
+
+
+def engine(res: RunResults) -> physics.Engine:
+    """The run's physics for one world (rollout.engine: prepared once per process)."""
+    return rollout.engine(res.config.creature, res.config.physics, 1)
 
 
 @functools.lru_cache(maxsize=4)
-def _program(spec: Any, steps: int, genome_shapes: tuple, replays: int) -> jax.stages.Compiled:
+def _program(
+    eng: physics.Engine, steps: int, genome_shapes: tuple, replays: int
+) -> jax.stages.Compiled:
     """rollout.trajectory compiled for one genome of `genome_shapes` ((shape, dtype) per field),
     to be called `replays` times (its compile options: programs.cpu_options)."""
-    phys = rollout.physics(spec, 1)
     g = Genome(*(jax.ShapeDtypeStruct(shape, dtype) for shape, dtype in genome_shapes))
     arch = jax.ShapeDtypeStruct((), jnp.int32)
     return programs.compile_program(
         "the replay",
         f"1 creature x {steps} steps, recorded",
-        lambda: rollout.trajectory.lower(phys, g, arch, steps, spec),
-        programs.cpu_options(replays * steps, spec.impl),
-        calls_host=physics.backend(spec.impl).calls_host,
+        lambda: rollout.trajectory.lower(eng, g, arch, steps),
+        programs.cpu_options(replays * steps, eng),
+        calls_host=eng.backend.calls_host,
     )
 
 

@@ -41,7 +41,7 @@ from typing import Any
 import jax.numpy as jnp
 import numpy as np
 
-from evoloco import pareto, physics, rollout, rundir, stats, study, tables
+from evoloco import pareto, rundir, stats, study, tables
 from evoloco import replay as replay_mod
 from evoloco.config import Config
 from evoloco.creature import FOOT_NAMES, JOINT_NAMES, limb_name
@@ -140,7 +140,6 @@ REPLAY_RTOL = 1e-5  # replayed and recorded f1 within this relative difference c
 def replay_sentence(res: RunResults, replayed: np.ndarray) -> str:
     """How far the replayed best f1 (A, T, S) are from the recorded ones, in one sentence."""
     recorded = np.asarray(res.final_best(), np.float64)
-    impl = rollout.resolve_impl(res.config.creature.impl)
     diff = np.abs(replayed - recorded) / np.maximum(np.abs(recorded), 1e-12)
     differ = ~np.isclose(replayed, recorded, rtol=REPLAY_RTOL, atol=1e-9)
     if not differ.any():
@@ -154,7 +153,7 @@ def replay_sentence(res: RunResults, replayed: np.ndarray) -> str:
         f"recorded f1 (largest: {res.algorithms[a]} {res.architectures[t]} seed {res.seeds[s]}, "
         f"recorded {recorded[a, t, s]:.5f} m, replayed {replayed[a, t, s]:.5f} m, "
         f"{100 * diff[a, t, s]:.2g}%); every value is in {REPLAYED}. "
-        f"{physics.backend(impl).replay_note}"
+        f"{replay_mod.engine(res).backend.replay_note}"
     )
 
 

@@ -22,10 +22,12 @@ import functools
 import importlib.metadata
 import os
 import platform
+import resource
 import signal
 import sys
 import threading
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -39,7 +41,7 @@ from evoloco import devices, physics, programs, provenance, rollout, rundir
 from evoloco import study as study_mod
 from evoloco.config import Config
 from evoloco.genome import NUM_INPUTS, NUM_OUTPUTS
-from evoloco.rundir import log
+from evoloco.logs import Callback, Progress, generation_metrics, log, warn
 
 SIGNAL_EXIT = {signal.SIGINT: 130, signal.SIGTERM: 143}  # 128 + signal number
 
@@ -91,7 +93,7 @@ def signal_name(signum: int) -> str:
 def versions() -> dict[str, Any]:
     """Versions of everything that determines the numbers, and the device."""
     out: dict[str, Any] = {"python": platform.python_version(), "platform": platform.platform()}
-    for dist in ("evoloco", "jax", "jaxlib", "mujoco", "mujoco-mjx", "warp-lang", "numpy", "scipy"):
+    for dist in rundir.VERSIONED:
         try:
             out[dist] = importlib.metadata.version(dist)
         except importlib.metadata.PackageNotFoundError:
@@ -107,13 +109,13 @@ def versions() -> dict[str, Any]:
     return out
 
 
-def check_physics_versions(recorded: dict[str, Any], impl: str) -> list[str]:
-    """The library versions a run's physics (`impl`) depends on, as `recorded` in its
+def check_physics_versions(recorded: dict[str, Any], engine: physics.Engine) -> list[str]:
+    """The library versions a run's physics (`engine`) depends on, as `recorded` in its
     versions.json, against this machine's: RunError where a major or minor version differs (the
     run would go on under other physics), the warnings to log where only a patch version does.
     A library the record lacks (an older run directory) is not checked."""
-    now, warnings = versions(), []
-    for dist in physics.backend(impl).libraries:
+    now, warnings, impl = versions(), [], engine.impl
+    for dist in engine.backend.libraries:
         then, here = recorded.get(dist), now.get(dist)
         if then is None or then == here:
             continue
@@ -131,12 +133,34 @@ def check_physics_versions(recorded: dict[str, Any], impl: str) -> list[str]:
 
 
 def _gib(n: float) -> str:
-    return f"{n / 2**30:.1f} GiB" if n >= 2**28 else f"{n / 2**20:.1f} MiB"
+    """Bytes in words: GiB, MiB, KiB or bytes, whichever shows them best."""
+    for unit, size in (("GiB", 2**30), ("MiB", 2**20), ("KiB", 2**10)):
+        if n >= size / 4:
+            return f"{n / size:.1f} {unit}"
+    return f"{int(n)} bytes"
+
+
+def _address_space_left() -> int | None:
+    """Bytes this process may still map under its address-space limit (ulimit -v, RLIMIT_AS):
+    the limit less its size now (VmSize); None without a limit or where it is unknown."""
+    soft, _ = resource.getrlimit(resource.RLIMIT_AS)
+    if soft == resource.RLIM_INFINITY:
+        return None
+    try:
+        with open("/proc/self/status") as f:
+            size = next(int(ln.split()[1]) * 1024 for ln in f if ln.startswith("VmSize:"))
+    except (OSError, StopIteration, ValueError):
+        return None
+    return max(0, soft - size)
 
 
 def _host_available() -> int | None:
-    """MemAvailable, capped by the cgroup v2 limit (containers), in bytes; None if unknown."""
+    """MemAvailable, capped by the cgroup v2 limit (containers) and by the address space this
+    process may still map (ulimit -v), in bytes; None if unknown."""
     found = []
+    left = _address_space_left()
+    if left is not None:
+        found.append(left)
     try:
         with open("/proc/meminfo") as f:
             for line in f:
@@ -199,6 +223,9 @@ def genome_bytes(config: Config) -> int:
     return 2 * len(s.algorithms) * len(s.architectures) * len(s.seeds) * e.population * per_genome
 
 
+THESIS_HIDDEN = 15  # H of the thesis (and the default)
+
+
 def check_memory(
     compiled: dict[str, Any], config: Config, max_batch: int | None, before: bool = False
 ) -> None:
@@ -214,16 +241,24 @@ def check_memory(
         return
     e, s = config.evolution, config.study
     experiments = len(s.algorithms) * len(s.architectures) * len(s.seeds)
+    one = genome_bytes(config) // (2 * experiments * e.population)
+    if before and 2 * one > free and e.num_hidden > THESIS_HIDDEN:  # the hidden units, not how many
+        raise RunError(
+            f"this study needs {_gib(most)} of memory ({name}) but {_gib(free)} is {source}: "
+            f"one genome with evolution.num_hidden = {e.num_hidden} hidden units takes "
+            f"{_gib(one)}; use fewer hidden units (the thesis uses 15)"
+        )
     batch = "all at once" if max_batch is None else f"{max_batch} at once"
     fewer = (
         "simulate fewer creatures in all"
         if before
         else f"simulate fewer creatures at once (run.max_batch, now {batch}) or fewer in all"
     )
+    limit = "; or raise EVOLOCO_MEMORY_LIMIT" if "EVOLOCO_MEMORY_LIMIT" in source else ""
     raise RunError(
         f"this study needs {_gib(most)} of memory ({name}) but {_gib(free)} is {source}: "
         f"{fewer} (evolution.population {e.population} x {experiments} experiments: fewer "
-        "seeds, architectures or algorithms)"
+        f"seeds, architectures or algorithms){limit}"
     )
 
 
@@ -336,6 +371,7 @@ def run(
     run_dir: str | os.PathLike | None = None,
     resume: bool = False,
     stop: StopRequest | None = None,
+    callbacks: Sequence[Callback] = (),
 ) -> Path:
     """Run (or resume) a study to the end and save its results into a run directory.
 
@@ -347,6 +383,9 @@ def run(
       resume: continue from run_dir/checkpoint.npz.
       stop: a StopRequest set by the caller's signal handlers (the CLI's); None: Ctrl-C and
         SIGTERM are caught here while chunks run (main thread only).
+      callbacks: metrics callbacks (evoloco.logs): each called with one logs.Progress per
+        generation, in order, as each chunk of generations arrives (after its metrics.jsonl
+        line). A callback that raises stops the run with a checkpoint, and its error goes on.
     Returns:
       The run directory, with history, best genomes and fronts saved (rundir.save_results).
     Raises:
@@ -362,11 +401,10 @@ def run(
     except ValueError as err:
         raise config_mod.ConfigError(str(err)) from None
     if not devices.is_primary():
+        engine = study_mod.prepare(config, config.run.max_batch, on)
         if not resume:
-            config = config_mod.replace(
-                config, creature={"impl": rollout.resolve_impl(config.creature.impl)}
-            )
-        _follow(config, on)
+            config = config_mod.replace(config, physics={"impl": engine.impl})
+        _follow(config, engine, on)
         return Path(run_dir) if run_dir is not None else Path(config.run.out_dir)
     log(devices.describe(on))
     if resume:
@@ -378,34 +416,44 @@ def run(
         rundir.check_writable(run_dir)  # before compiling, as a corrupt metrics log:
         rundir.read_metrics(run_dir)
         with rundir.lock(run_dir):
-            return _run(config, run_dir, resume, stop, on)
-    # a run records the implementation "auto" chose here, so that its resume anywhere runs the
-    # same physics (or says why it cannot)
-    config = config_mod.replace(
-        config, creature={"impl": rollout.resolve_impl(config.creature.impl)}
-    )
+            engine = study_mod.prepare(config, config.run.max_batch, on)
+            return _run(config, engine, run_dir, resume, stop, on, callbacks)
+    # the physics, resolved and built once; a run records the implementation "auto" chose here,
+    # so that its resume anywhere runs the same physics (or says why it cannot)
+    engine = study_mod.prepare(config, config.run.max_batch, on)
+    config = config_mod.replace(config, physics={"impl": engine.impl})
     # a named run's directory is refused now if it exists; an unnamed one takes its timestamp
     # when it is made (rundir.create), so that runs started together get one each
     named = run_dir is not None or config.run.name
     path = (Path(run_dir) if run_dir is not None else rundir.new_run_dir(config)) if named else None
     rundir.check_writable(path or Path(config.run.out_dir))  # before compiling
     check_memory({}, config, config.run.max_batch, before=True)
-    return _run(config, path, resume, stop, on)
+    return _run(config, engine, path, resume, stop, on, callbacks)
+
+
+def chunk_name(n: int) -> str:
+    """The name of the program that runs n generations: "1 generation", "5 generations"."""
+    return f"{n} generation{'' if n == 1 else 's'}"
 
 
 def _run(
-    config: Config, run_dir: Path | None, resume: bool, stop: StopRequest | None, on: tuple
+    config: Config,
+    engine: physics.Engine,
+    run_dir: Path | None,
+    resume: bool,
+    stop: StopRequest | None,
+    on: tuple,
+    callbacks: Sequence[Callback] = (),
 ) -> Path:
     own_signals = stop is None
     stop = stop or StopRequest()
-    study = study_mod.make_study(config, max_batch=config.run.max_batch, on=on)
+    study = study_mod.make_study(config, max_batch=config.run.max_batch, on=on, engine=engine)
     abstract = jax.eval_shape(study.init)
     history: dict[str, np.ndarray] = {}
     state = None
     if resume:
-        impl = rollout.resolve_impl(config.creature.impl)
-        for warning in check_physics_versions(rundir.load_versions(run_dir), impl):
-            log(f"warning: {warning}")
+        for warning in check_physics_versions(rundir.checked_versions(run_dir), engine):
+            warn(f"warning: {warning}")
     if resume and (run_dir / rundir.CHECKPOINT).exists():
         state, history = rundir.load_checkpoint(run_dir / rundir.CHECKPOINT, abstract, config)
     if jax.process_count() > 1:
@@ -429,8 +477,8 @@ def _run(
         f"{len(s.seeds)} seed(s) x {e.population} genomes, {e.steps} steps"
     )
     episodes = f"{creatures} creatures x {e.steps} steps"
-    options = _compile_options(config, plan)
-    calls_host = physics.backend(rollout.resolve_impl(config.creature.impl)).calls_host
+    options = _compile_options(config, engine, plan)
+    calls_host = engine.backend.calls_host
     todo = []
     if state is None:
         todo.append(
@@ -441,7 +489,7 @@ def _run(
     for n in sorted(set(plan), reverse=True):
         todo.append(
             programs.Program(
-                f"{n} generations",
+                chunk_name(n),
                 f"a scan of propose, evaluate {episodes}, accept",
                 functools.partial(study.advance.lower, abstract, n),
                 options[n],
@@ -469,21 +517,29 @@ def _run(
             log(f"run directory {run_dir}")
         if state is None:
             log("evaluating generation 0")
-            state = compiled["generation 0"]()
+            try:
+                state = compiled["generation 0"]()
+            except Exception:  # out of device memory, ...: no half-made run directory is left
+                if not resume:
+                    rundir.discard_new(run_dir)
+                raise
         elif start >= total:
             log(f"{run_dir} has all {start} generations; writing its results")
-        return _chunks(config, run_dir, study, compiled, state, history, plan, stop, own_signals)
+        return _chunks(
+            config, run_dir, study, compiled, state, history, plan, stop, own_signals, callbacks
+        )
 
 
-def _compile_options(config: Config, plan: list[int]) -> dict[int, Any]:
+def _compile_options(config: Config, engine: physics.Engine, plan: list[int]) -> dict[int, Any]:
     """{0: generation 0's, n: the n-generation chunk's} compile options, by the creature-steps
     each simulates in this invocation (programs.cpu_options)."""
     e, s = config.evolution, config.study
     experiments = len(s.algorithms) * len(s.architectures) * len(s.seeds)
     per_generation = experiments * e.population * e.steps
-    impl = rollout.resolve_impl(config.creature.impl)
-    options = {n: programs.cpu_options(per_generation * n * plan.count(n), impl) for n in set(plan)}
-    return {**options, 0: programs.cpu_options(per_generation, impl)}
+    options = {
+        n: programs.cpu_options(per_generation * n * plan.count(n), engine) for n in set(plan)
+    }
+    return {**options, 0: programs.cpu_options(per_generation, engine)}
 
 
 def _stop_at(config: Config, start: int) -> int:
@@ -502,16 +558,16 @@ def _shared_start(state: Any, abstract: Any, on: tuple) -> Any:
     return devices.place(jax.device_get(state), devices.make_mesh(on))
 
 
-def _follow(config: Config, on: tuple) -> None:
+def _follow(config: Config, engine: physics.Engine, on: tuple) -> None:
     """A process other than 0 of a multi-host run: the same device calls as process 0, no files.
 
     Its config must be process 0's (the same command; on a resume the run's config.yaml)."""
-    study = study_mod.make_study(config, max_batch=config.run.max_batch, on=on)
+    study = study_mod.make_study(config, max_batch=config.run.max_batch, on=on, engine=engine)
     abstract = jax.eval_shape(study.init)
     state = _shared_start(None, abstract, on)
     start = int(np.asarray(state.generation)) if state is not None else 0
     plan = chunk_plan(start, _stop_at(config, start), config.run.chunk)
-    options = _compile_options(config, plan)  # process 0's programs exactly
+    options = _compile_options(config, engine, plan)  # process 0's programs exactly
     state = study.init.lower().compile(options[0])() if state is None else state
     advance = {n: study.advance.lower(abstract, n).compile(options[n]) for n in set(plan)}
     for n in plan:
@@ -519,9 +575,11 @@ def _follow(config: Config, on: tuple) -> None:
     jax.block_until_ready(state)
 
 
-def _chunks(config, run_dir, study, compiled, state, history, plan, stop, own_signals) -> Path:
-    """The chunk loop, then the results. Checkpoints every run.checkpoint_every generations and
-    when a stop is requested."""
+def _chunks(
+    config, run_dir, study, compiled, state, history, plan, stop, own_signals, callbacks
+) -> Path:
+    """The chunk loop, then the results. Checkpoints every run.checkpoint_every generations, when
+    a stop is requested and when a callback raises."""
     total, every = config.evolution.generations, config.run.checkpoint_every
     ckpt_path = run_dir / rundir.CHECKPOINT
     start = int(np.asarray(state.generation))
@@ -537,7 +595,7 @@ def _chunks(config, run_dir, study, compiled, state, history, plan, stop, own_si
     try:
         with signals or contextlib.nullcontext(), _progress_bar(config, start) as bar:
             for n in plan:
-                new_state, h = compiled[f"{n} generations"](done[0])
+                new_state, h = compiled[chunk_name(n)](done[0])
                 chunk = _history_to_numpy(h)
                 done = (new_state, (*done[1], chunk))
                 gen = int(np.asarray(new_state.generation))
@@ -548,6 +606,8 @@ def _chunks(config, run_dir, study, compiled, state, history, plan, stop, own_si
                     rundir.metrics_record(chunk, study.algorithms, study.architectures, seconds)
                 )
                 rundir.write_metrics(run_dir, metrics)
+                if callbacks:
+                    _call_back(callbacks, run_dir, chunk, study, seconds, done, ckpt_path, config)
                 crossed = every > 0 and (gen // every) > ((gen - n) // every)
                 if stop.signum is not None or (crossed and gen < total):
                     done = (done[0], (_joined(done[1], config),))
@@ -573,6 +633,20 @@ def _chunks(config, run_dir, study, compiled, state, history, plan, stop, own_si
     log(f"evolved {gen - start} generations in {time.time() - t0:.1f} s")
     save_results(run_dir, study, state, history)
     return run_dir
+
+
+def _call_back(callbacks, run_dir, chunk, study, seconds, done, ckpt_path, config) -> None:
+    """Each callback with each generation of `chunk`; a callback that raises: a checkpoint of
+    `done` (the state and history so far), then its error."""
+    rows = generation_metrics(chunk, study.algorithms, study.architectures)
+    try:
+        for generation, metrics in zip(chunk["generation"].tolist(), rows, strict=True):
+            progress = Progress(run_dir, int(generation), seconds, metrics)
+            for callback in callbacks:
+                callback(progress)
+    except Exception:
+        _checkpoint(ckpt_path, done[0], _joined(done[1], config), config)
+        raise
 
 
 def _best(state: Any) -> dict[str, np.ndarray]:

@@ -109,7 +109,7 @@ def check_setup(path: Path, config: Config) -> None:
     """FindingsError if the run's config.yaml gives another experiment than the run was made
     for (the one place that asks; rundir says how it knows)."""
     try:
-        rundir.check_config_unchanged(path, config)
+        rundir.verify_setup(path, config)
     except rundir.RunDirError as err:
         raise FindingsError(str(err)) from None
 
