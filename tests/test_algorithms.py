@@ -781,8 +781,8 @@ def test_the_algorithm_says_its_lowest_rate():
 def test_the_package_example_runs_and_asks_and_tells_like_generation(capsys):
     """The loop of evoloco/algorithms/__init__.py: it runs as printed; ask and tell are propose
     and accept (the same bits as `generation`); the stored objectives are those a fresh
-    evaluation of the final population gives (the C physics, batch-independent on the CPU); the
-    best f1 never drops (SPANN keeps its non-dominated set)."""
+    evaluation of the final population gives; the best f1 never drops (SPANN keeps its
+    non-dominated set)."""
     code = al.__doc__.split("```python\n")[1].split("```")[0]
     scope = {}
     exec(compile(code, "evoloco/algorithms/__init__.py", "exec"), scope)
@@ -794,7 +794,7 @@ def test_the_package_example_runs_and_asks_and_tells_like_generation(capsys):
     assert spann.ask == spann.propose and spann.tell == spann.accept
     objectives, _ = jax.jit(scope["evaluate"])(state.population)
     np.testing.assert_array_equal(objectives, state.objectives)
-    pop = genome.init_population(jax.random.key(0), scope["N"])
+    pop = genome.init_population(jax.random.key(0), 8)
     again = spann.init(pop, jax.jit(evaluate)(pop)[0], jax.random.key(1))
     step = jax.jit(lambda s, k: al.generation(spann, s, k, evaluate))
     for g in range(3):

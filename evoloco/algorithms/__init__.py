@@ -10,23 +10,19 @@
 An algorithm is `make(pop_size, options)` -> `Algorithm(init, propose, accept, params)`; its
 numeric hyperparameters are the runtime record `params`, so one compiled program serves every value
 of them. `ask` and `tell` are evosax's names for `propose` and `accept`. A run of SPANN on the
-quadruped, from Python:
+quadruped, from Python (docs/api.md has the same loop with `algorithms.generation`):
 
 ```python
-import jax, jax.numpy as jnp
-from evoloco import algorithms, controllers, genome, rollout, study
-N, STEPS = 8, 20
-spec = rollout.spec_from_options()
-phys = rollout.physics(spec, N)
-arch = jnp.full((N,), controllers.NNType.TYPE3, jnp.int32)
-def evaluate(pop):
-    fit = rollout.episode_batch(phys, pop, arch, STEPS, spec)
-    return study.objectives_of(fit), fit.failed
-spann = algorithms.spann(N)
-pop = genome.init_population(jax.random.key(0), N)
+import jax
+import evoloco
+from evoloco import algorithms, genome
+config = evoloco.load_config("quick", ["evolution.population=8", "evolution.steps=20"])
+evaluate = evoloco.make_evaluator(config, "NNType3")  # Genome (8, ...) -> (8, 2), (8,)
+spann = algorithms.spann(8)
+pop = genome.init_population(jax.random.key(0), 8)
 state = spann.init(pop, jax.jit(evaluate)(pop)[0], jax.random.key(1))
 @jax.jit
-def step(state, key, params):
+def step(state, key, params):  # params traced: one program serves every value of them
     proposal = spann.ask(state, key, params)
     return spann.tell(state, proposal, *evaluate(proposal.population), params)
 for g in range(3):
@@ -34,8 +30,8 @@ for g in range(3):
     print(g, float(-state.objectives[:, 0].min()), int(info.num_nondominated))
 ```
 
-`params` is an argument of `step`: `spann.params._replace(min_survivors=np.int32(4))` (or PDE's
-`crossover_rate`, NSGA-II's `crossover_eta`, ...) runs through the same compiled `step`.
+`spann.params._replace(min_survivors=np.int32(4))` (or PDE's `crossover_rate`, NSGA-II's
+`crossover_eta`, ...) runs through the same compiled `step`.
 """
 
 from evoloco.algorithms.base import (
