@@ -17,8 +17,8 @@ import threading
 from collections.abc import Callable
 from pathlib import Path
 
+from evoloco import chunks, devices, render, report, rundir, runner
 from evoloco import config as config_mod
-from evoloco import devices, render, report, rundir, runner
 from evoloco.config import ConfigError
 from evoloco.findings import page as findings_page
 from evoloco.findings import runs as findings_runs
@@ -200,8 +200,13 @@ def _run_and_report(
     """run -> report -> video -> summary on stdout (a resume of a finished run: nothing)."""
     finished = resume and rundir.finished_generations(run_dir) >= config.evolution.generations
     run_dir = runner.run(config, run_dir, resume=resume, stop=stop)
-    if finished:
-        return run_dir
+    if not finished:
+        _report_run(config, run_dir)
+    return run_dir
+
+
+def _report_run(config: config_mod.Config, run_dir: Path) -> None:
+    """The report, video and summary of a run that has just run."""
     # The report and video are made under the run's lock from what the directory holds then, so
     # that a resume racing this one cannot leave the older results' report or video last.
     held = rundir.lock(run_dir, wait=True) if devices.is_primary() else contextlib.nullcontext()
@@ -220,7 +225,6 @@ def _run_and_report(
                     f"`evoloco render {run_dir}` makes it later"
                 )
         say(report.summary_text(run_dir))
-    return run_dir
 
 
 def cmd_evolve(args: argparse.Namespace, stop: runner.StopRequest) -> int:
@@ -263,19 +267,26 @@ def cmd_study(args: argparse.Namespace, stop: runner.StopRequest) -> int:
 
 
 def _run_sweep_dir(parent: Path, overrides: list[str], stop: runner.StopRequest) -> int:
+    """Every point of the sweep in `parent`: those of one shape side by side in one program
+    (runner.sweep_groups, runner.run_group), then the report of each."""
     labels = rundir.sweep_points(parent)
+    points = []
     for i, label in enumerate(labels):
         run_dir = parent / label
         config = rundir.load_run_config(run_dir, overrides)
         if rundir.finished_generations(run_dir) >= config.evolution.generations:
             log(f"[{i + 1}/{len(labels)}] {label}: complete")
             continue
-        log(f"[{i + 1}/{len(labels)}] {label}")
+        log(f"[{i + 1}/{len(labels)}] {label}: to run")
+        points.append(runner.Point(config, run_dir))
+    for group in runner.sweep_groups(points):
         try:
-            _run_and_report(config, stop, run_dir, resume=True)
+            runner.run_group(group, stop)
         except runner.Stopped as stopped:
             stopped.run_dir = parent
             raise
+        for point in group:
+            _report_run(point.config, point.run_dir)
     return EXIT_OK
 
 
@@ -451,7 +462,7 @@ def _in_worker(command: Callable[[], int], stop: runner.StopRequest) -> int:
             outcome["error"] = err
 
     def on_signal(signum: int, frame: object) -> None:
-        name = runner.signal_name(signum)
+        name = chunks.signal_name(signum)
         if stop.stoppable and stop.signum is None:
             stop.request(signum)
             log(f"{name}: stopping after this chunk and writing a checkpoint ({name} again: now)")

@@ -11,8 +11,11 @@ algorithms and architectures, as in the thesis. Keys are derived from (seed, gen
 chunking or a resume gives identical results.
 """
 
+import dataclasses
 import functools
-from collections.abc import Callable
+import hashlib
+import json
+from collections.abc import Callable, Sequence
 from typing import Any, NamedTuple
 
 import jax
@@ -25,7 +28,8 @@ from evoloco.genome import Genome
 
 
 class StudyState(NamedTuple):
-    """All experiments, flattened on a leading axis E = A * T * S (algorithm-major)."""
+    """All experiments, flattened on a leading axis E = A * P * T * S (algorithm-major; P, the
+    sweep points side by side, is 1 but in `runner.run_group`)."""
 
     alg: tuple[Any, ...]  # one state per algorithm, every leaf (T * S, ...)
     arch: jax.Array  # (E,) int32 NNType code
@@ -63,11 +67,25 @@ class History(NamedTuple):
 
 
 class Study(NamedTuple):
-    init: Callable[[], StudyState]
-    advance: Callable[[StudyState, int], tuple[StudyState, History]]
+    """A study's two jitted programs and its axes.
+
+    `init(params=None)` -> StudyState; `advance(state, n, params=None, active=None)` -> (state,
+    History of n generations). `params`: the algorithms' runtime hyperparameters, a tuple of one
+    record per algorithm, every leaf (P * T * S, ...) (`params_of`); None: the config's values,
+    compiled in as constants. Passed, they are traced: one compiled program serves every value
+    (sweep points, issue 37). `active` (int32 (), traced, <= n): only the first `active`
+    generations run, the others leave the state as it is and their History rows are zeros, so that
+    one compiled program of n generations serves any shorter chunk; None: all n.
+    """
+
+    init: Callable[..., StudyState]
+    advance: Callable[..., tuple[StudyState, History]]
     algorithms: tuple[str, ...]
     architectures: tuple[str, ...]
     seeds: tuple[int, ...]
+    points: int = 1  # sweep points side by side; History's axes are (G, A, P, T, S) where > 1
+    params_of: Callable[[Sequence[Any]], tuple[Any, ...]] | None = None
+    """params_of(configs): the params record of P configs of this study's shape (`shape_key`)."""
 
 
 def arch_code(name: str) -> int:
@@ -102,26 +120,92 @@ def _seed_key(seed: jax.Array) -> jax.Array:
     return jax.random.key(seed)
 
 
-def device_batch(config, max_batch: int | None, num_devices: int) -> int:
-    """Creatures one device simulates at once in the study of `config` over `num_devices`
-    devices, at most `max_batch` (None: `rollout.default_max_batch()`): what its Engine holds."""
+def device_batch(config, max_batch: int | None, num_devices: int, points: int = 1) -> int:
+    """Creatures one device simulates at once in the study of `config` (`points` sweep points of
+    it side by side) over `num_devices` devices, at most `max_batch` (None:
+    `rollout.default_max_batch()`): what its Engine holds."""
     evo, plan = config.evolution, config.study
-    experiments = len(plan.algorithms) * len(plan.architectures) * len(plan.seeds)
+    experiments = points * len(plan.algorithms) * len(plan.architectures) * len(plan.seeds)
     flat = getattr(evo, "evaluations", 1) * experiments * evo.population
     max_batch = rollout.default_max_batch() if max_batch is None else max_batch
     return rollout.batch_size(devices.shard_size(flat, num_devices), max_batch)
 
 
 def prepare(
-    config, max_batch: int | None = None, on: tuple[jax.Device, ...] | None = None
+    config,
+    max_batch: int | None = None,
+    on: tuple[jax.Device, ...] | None = None,
+    points: int = 1,
 ) -> physics.Engine:
-    """The Engine of the study of `config` (physics.prepare of its creature and physics sections)
-    on the devices `on` (None: `devices.select()`), at most `max_batch` creatures at once."""
+    """The Engine of the study of `config` (`points` sweep points of it side by side;
+    physics.prepare of its creature and physics sections) on the devices `on` (None:
+    `devices.select()`), at most `max_batch` creatures at once."""
     on = devices.select() if on is None else on
-    batch = device_batch(config, max_batch, len(on))
+    batch = device_batch(config, max_batch, len(on), points)
     # a config-like record without a physics section (a notebook's, a benchmark's): the defaults
     settings = getattr(config, "physics", None) or physics.Settings()
     return physics.prepare(config.creature, settings, batch)
+
+
+def make_algorithms(config) -> tuple[algorithms.Algorithm, ...]:
+    """The study's algorithms, made from the config's options (ValueError naming a bad option)."""
+    made = []
+    for name in config.study.algorithms:
+        entry = algorithms.lookup(name)
+        given = dict(config.algorithms.get(name, {}) or {})
+        try:
+            options = entry.options(**given)
+        except TypeError as err:
+            raise ValueError(f"algorithms.{name}: {err}") from None
+        made.append(entry.make(config.evolution.population, options))
+    return tuple(made)
+
+
+def runtime_options(config) -> dict[str, tuple[str, ...]]:
+    """{algorithm: the options its runtime params record holds}: those a sweep may vary within
+    one compiled program (an option of the same name as a field of the algorithm's params)."""
+    out = {}
+    for name, alg in zip(config.study.algorithms, make_algorithms(config), strict=True):
+        fields = {f.name for f in dataclasses.fields(algorithms.lookup(name).options)}
+        out[name] = tuple(f for f in getattr(alg.params, "_fields", ()) if f in fields)
+    return out
+
+
+def shape_key(config) -> str:
+    """sha256 of what a study's compiled programs depend on: the whole config but for the run's
+    name and folder and the algorithms' runtime options (`runtime_options`), with the structure
+    and shapes of their params. Studies of one key run through the same programs."""
+    data = config.model_dump(mode="json") if hasattr(config, "model_dump") else _plain(config)
+    run = {k: v for k, v in data.get("run", {}).items() if k not in ("name", "out_dir")}
+    runtime = runtime_options(config)
+    given = {}  # every option, defaults included, but the runtime ones
+    for name in config.study.algorithms:
+        options = algorithms.lookup(name).options(**dict(config.algorithms.get(name, {}) or {}))
+        fields = dataclasses.asdict(options).items()
+        given[name] = {k: v for k, v in fields if k not in runtime[name]}
+    params = [
+        [(str(np.shape(x)), str(np.asarray(x).dtype)) for x in jax.tree.leaves(a.params)]
+        + [str(jax.tree.structure(a.params))]
+        for a in make_algorithms(config)
+    ]
+    key = {**data, "run": run, "algorithms": given, "params": params}
+    text = json.dumps(key, sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def _plain(record: Any) -> Any:
+    """A config-like record (SimpleNamespace, dataclass, NamedTuple) as plain data."""
+    if dataclasses.is_dataclass(record) and not isinstance(record, type):
+        return {f.name: _plain(getattr(record, f.name)) for f in dataclasses.fields(record)}
+    if hasattr(record, "_asdict"):
+        return {k: _plain(v) for k, v in record._asdict().items()}
+    if hasattr(record, "__dict__"):
+        return {k: _plain(v) for k, v in vars(record).items()}
+    if isinstance(record, dict):
+        return {k: _plain(v) for k, v in record.items()}
+    if isinstance(record, list | tuple):
+        return [_plain(v) for v in record]
+    return record
 
 
 def make_study(
@@ -129,6 +213,7 @@ def make_study(
     max_batch: int | None = None,
     on: tuple[jax.Device, ...] | None = None,
     engine: physics.Engine | None = None,
+    points: int = 1,
 ) -> Study:
     """Compile-ready study for a Config (evoloco.config.Config).
 
@@ -137,32 +222,29 @@ def make_study(
     local devices), at most `max_batch` at a time per device (None:
     `rollout.default_max_batch()`), by `engine` (None: `prepare(config, max_batch, on)`; the
     runner passes the one it prepared). States and histories are replicated on those devices.
+
+    `points` > 1: that many sweep points of this config's shape side by side, one more
+    experiment axis (E = A * P * T * S), each with its own params (`Study.params_of`); the engine
+    must then be prepared for them (`prepare(config, ..., points=points)`).
     """
     evo, plan = config.evolution, config.study
     names = tuple(plan.algorithms)
-    algs, lowest = [], []
-    for name in names:
-        entry = algorithms.lookup(name)
-        given = dict(config.algorithms.get(name, {}) or {})
-        try:
-            options = entry.options(**given)
-        except TypeError as err:
-            raise ValueError(f"algorithms.{name}: {err}") from None
-        algs.append(entry.make(evo.population, options))
-        lowest.append(algs[-1].lowest_rate)
+    algs = make_algorithms(config)
+    lowest = [alg.lowest_rate for alg in algs]
     archs = np.array([arch_code(a) for a in plan.architectures], np.int32)
     seeds = np.array(plan.seeds, np.uint32)
     num_a, num_t, num_s, n = len(names), len(archs), len(seeds), evo.population
-    # experiment grid, flattened as (A, T, S)
-    grid_arch = np.tile(np.repeat(archs, num_s), num_a)
-    grid_seed = np.tile(seeds, num_a * num_t)
-    grid_lowest = np.repeat(np.asarray(lowest, np.float32), num_t * num_s)
-    num_e = num_a * num_t * num_s
+    num_p = points
+    # experiment grid, flattened as (A, P, T, S)
+    grid_arch = np.tile(np.repeat(archs, num_s), num_a * num_p)
+    grid_seed = np.tile(seeds, num_a * num_p * num_t)
+    grid_lowest = np.repeat(np.asarray(lowest, np.float32), num_p * num_t * num_s)
+    num_e = num_a * num_p * num_t * num_s
     on = devices.select() if on is None else on
     mesh = devices.make_mesh(on)
     evaluations = getattr(evo, "evaluations", 1)
-    batch = device_batch(config, max_batch, mesh.size)
-    engine = prepare(config, max_batch, on) if engine is None else engine
+    batch = device_batch(config, max_batch, mesh.size, points)
+    engine = prepare(config, max_batch, on, points) if engine is None else engine
     if engine.spec != config.creature or engine.batch not in (None, batch):
         raise ValueError(
             f"this engine ({engine.batch} worlds) is not the study's (a device simulates {batch} "
@@ -198,7 +280,27 @@ def make_study(
     def init_key(seed):  # the algorithm's own init (the DE family's draws nothing)
         return jax.random.fold_in(jax.random.fold_in(_seed_key(seed), 0), 1)
 
-    lanes = num_t * num_s  # experiments per algorithm
+    lanes = num_p * num_t * num_s  # experiments per algorithm
+
+    def params_of(configs: Sequence[Any]) -> tuple[Any, ...]:
+        """The runtime params of `points` configs of this study's shape, one record per
+        algorithm, every leaf (P * T * S, ...): each point's value for its T * S lanes."""
+        if len(configs) != num_p:
+            raise ValueError(f"{len(configs)} configs for a study of {num_p} points")
+        made = [make_algorithms(c) for c in configs]
+        if any(shape_key(c) != shape_key(config) for c in configs):
+            raise ValueError("sweep points of other shapes cannot share a study (shape_key)")
+        return tuple(
+            jax.tree.map(
+                lambda *x: np.repeat(np.stack(x), num_t * num_s, axis=0),
+                *[m[a].params for m in made],
+            )
+            for a in range(num_a)
+        )
+
+    def lane_params(params):
+        """Per algorithm, the params its vmapped functions take (None: closed-over constants)."""
+        return [None] * num_a if params is None else list(params)
 
     def groups(tree):
         """Leading axis E -> one piece of T * S per algorithm."""
@@ -212,29 +314,32 @@ def make_study(
     everywhere = devices.replicated(mesh)
 
     @functools.partial(jax.jit, out_shardings=everywhere)
-    def init() -> StudyState:
+    def init(params=None) -> StudyState:
         pops = jax.vmap(first_population)(jnp.asarray(grid_seed))
         arch = jnp.asarray(grid_arch)
         objectives, _ = evaluate(pops, arch)
         keys = jax.vmap(init_key)(jnp.asarray(grid_seed))
-        parts = zip(groups(pops), groups(objectives), groups(keys), strict=True)
+        given = lane_params(params)
+        parts = zip(groups(pops), groups(objectives), groups(keys), given, strict=True)
         states = tuple(jax.vmap(alg.init)(*part) for alg, part in zip(algs, parts, strict=True))
         return StudyState(states, arch, jnp.asarray(grid_seed), jnp.zeros((), jnp.int32))
 
-    def one_generation(state: StudyState, _):
+    def one_generation(state: StudyState, params):
         def key_of(seed):
             return jax.random.fold_in(_seed_key(seed), state.generation + 1)
 
         keys = groups(jax.vmap(key_of)(state.seed))
+        params = lane_params(params)
         proposals = [
-            jax.vmap(alg.propose)(s, k) for alg, s, k in zip(algs, state.alg, keys, strict=True)
+            jax.vmap(alg.propose)(s, k, q)
+            for alg, s, k, q in zip(algs, state.alg, keys, params, strict=True)
         ]
         population = concatenate([p.population for p in proposals])
         objectives, failed = evaluate(population, state.arch)
         accepted = [
-            jax.vmap(alg.accept)(s, p, o, f)
-            for alg, s, p, o, f in zip(
-                algs, state.alg, proposals, groups(objectives), groups(failed), strict=True
+            jax.vmap(alg.accept)(s, p, o, f, q)
+            for alg, s, p, o, f, q in zip(
+                algs, state.alg, proposals, groups(objectives), groups(failed), params, strict=True
             )
         ]
         alg_states = tuple(s for s, _ in accepted)
@@ -270,22 +375,95 @@ def make_study(
         )
         return StudyState(alg_states, state.arch, state.seed, state.generation + 1), record
 
+    grid = (num_a, num_p, num_t, num_s) if num_p > 1 else (num_a, num_t, num_s)
+
     def unflatten(x):
-        return x.reshape(x.shape[:1] + (num_a, num_t, num_s) + x.shape[2:])
+        return x.reshape(x.shape[:1] + grid + x.shape[2:])
 
     @functools.partial(
         jax.jit,
         static_argnums=1,
         donate_argnums=0,
-        in_shardings=(everywhere,),
+        in_shardings=everywhere,
         out_shardings=everywhere,
     )
-    def advance(state: StudyState, num_generations: int):
-        state, hist = jax.lax.scan(one_generation, state, None, length=num_generations)
+    def advance(state: StudyState, num_generations: int, params=None, active=None):
+        def step(state, i):
+            if active is None:
+                return one_generation(state, params)
+            run = functools.partial(one_generation, params=params)
+            skipped = jax.eval_shape(run, state)[1]
+
+            def skip(state):
+                return state, jax.tree.map(lambda x: jnp.zeros(x.shape, x.dtype), skipped)
+
+            return jax.lax.cond(i < active, run, skip, state)
+
+        steps = jnp.arange(num_generations, dtype=jnp.int32)
+        state, hist = jax.lax.scan(step, state, steps)
         fields = {k: unflatten(v) for k, v in hist._asdict().items() if k != "generation"}
         return state, History(generation=hist.generation, **fields)
 
-    return Study(init, advance, names, tuple(plan.architectures), tuple(int(s) for s in seeds))
+    return Study(
+        init,
+        advance,
+        names,
+        tuple(plan.architectures),
+        tuple(int(s) for s in seeds),
+        num_p,
+        params_of,
+    )
+
+
+def point_state(state: StudyState, p: int, points: int) -> StudyState:
+    """Sweep point p's own state (E = A * T * S) out of a state of `points` points side by side,
+    as a study of that point alone holds it (a checkpoint of it resumes alone)."""
+    if points == 1:
+        return state
+    lanes = state.arch.shape[0] // len(state.alg)  # P * T * S
+    width = lanes // points
+
+    def pick(x):
+        return x[p * width : (p + 1) * width]
+
+    alg = tuple(jax.tree.map(pick, s) for s in state.alg)
+    own = np.concatenate(
+        [
+            np.arange(a * lanes, a * lanes + lanes)[p * width : (p + 1) * width]
+            for a in range(len(state.alg))
+        ]
+    )
+    return StudyState(alg, state.arch[own], state.seed[own], state.generation)
+
+
+def join_points(states: Sequence[StudyState]) -> StudyState:
+    """The state of the sweep points `states` side by side (point_state's inverse); they must be
+    at one generation."""
+    if len(states) == 1:
+        return states[0]
+    generations = {int(np.asarray(s.generation)) for s in states}
+    if len(generations) != 1:
+        raise ValueError(f"sweep points at generations {sorted(generations)}: not one program")
+    alg = tuple(
+        jax.tree.map(lambda *x: jnp.concatenate(x), *[s.alg[a] for s in states])
+        for a in range(len(states[0].alg))
+    )
+    width = states[0].arch.shape[0] // len(states[0].alg)  # T * S
+
+    def lanes(x_of):
+        return jnp.concatenate(
+            [x_of(s)[a * width : (a + 1) * width] for a in range(len(alg)) for s in states]
+        )
+
+    return StudyState(alg, lanes(lambda s: s.arch), lanes(lambda s: s.seed), states[0].generation)
+
+
+def point_history(history: dict[str, np.ndarray], p: int, points: int) -> dict[str, np.ndarray]:
+    """Sweep point p's history (fields (G, A, T, S, ...)) out of one of `points` points side by
+    side (fields (G, A, P, T, S, ...)); `generation` (G,) is shared."""
+    if points == 1:
+        return history
+    return {k: v if k == "generation" else v[:, :, p] for k, v in history.items()}
 
 
 def objectives(state: StudyState) -> jax.Array:

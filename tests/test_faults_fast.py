@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 import yaml
 
-from evoloco import cli, commands, render, rundir, runner, yamlio
+from evoloco import cli, commands, memory, render, rundir, runner, yamlio
 from evoloco import config as cfg
 from evoloco.config import ConfigError
 
@@ -285,10 +285,10 @@ def test_memory_messages_name_the_cause(monkeypatch):
     # 8e: EVOLOCO_MEMORY_LIMIT=10 said "needs 0.0 MiB, 0.0 MiB allowed"
     monkeypatch.setenv("EVOLOCO_MEMORY_LIMIT", "10")
     config = cfg.load_config("quick", TINY)
-    need = runner.genome_bytes(config)
+    need = memory.genome_bytes(config)
     line = refused(
         "allowed by EVOLOCO_MEMORY_LIMIT",
-        runner.check_memory,
+        memory.check_memory,
         {},
         config,
         None,
@@ -302,7 +302,7 @@ def test_memory_messages_name_the_cause(monkeypatch):
     huge = cfg.load_config("quick", [*TINY, f"evolution.num_hidden={2**31 - 1}"])
     line = refused(
         "evolution.num_hidden",
-        runner.check_memory,
+        memory.check_memory,
         {},
         huge,
         None,
@@ -321,13 +321,13 @@ def test_the_memory_check_sees_the_address_space_limit(monkeypatch):
     monkeypatch.setattr(
         resource, "getrlimit", lambda r: (limit, limit) if r == resource.RLIMIT_AS else real(r)
     )
-    free = runner._host_available()
+    free = memory._host_available()
     assert free <= 300 * 2**20 and free > 200 * 2**20, free  # less what was mapped meanwhile
     monkeypatch.delenv("EVOLOCO_MEMORY_LIMIT", raising=False)
     big = cfg.load_config("quick", [*TINY, "evolution.population=200000"])  # 1 GiB of genomes
     refused(
         "available on the host",
-        runner.check_memory,
+        memory.check_memory,
         {},
         big,
         None,

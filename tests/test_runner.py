@@ -14,8 +14,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from evoloco import chunks, creature, memory, physics, programs, rundir, runner
 from evoloco import config as cfg
-from evoloco import creature, physics, programs, rundir, runner
 
 N = 1 << 18  # float32: 1 MiB per array
 
@@ -27,9 +27,9 @@ def _engine(impl: str) -> physics.Engine:
 def test_program_bytes_counts_arguments_outputs_and_donations():
     x = jax.ShapeDtypeStruct((N,), jnp.float32)
     two = jax.jit(lambda a, b: (a * 2.0, a + b)).lower(x, x).compile()
-    assert runner.program_bytes(two) >= 4 * 4 * N  # two inputs, two outputs
+    assert memory.program_bytes(two) >= 4 * 4 * N  # two inputs, two outputs
     donated = jax.jit(lambda a: a * 2.0, donate_argnums=0).lower(x).compile()
-    assert 4 * N <= runner.program_bytes(donated) < 2 * 4 * N  # the output reuses the input
+    assert 4 * N <= memory.program_bytes(donated) < 2 * 4 * N  # the output reuses the input
 
 
 def test_memory_limit_is_parsed_and_validated_in_config():
@@ -45,10 +45,10 @@ def test_memory_limit_is_parsed_and_validated_in_config():
 
 
 def test_available_memory_is_capped_by_the_limit(monkeypatch):
-    free, _ = runner.available_memory()
+    free, _ = memory.available_memory()
     assert free is None or free > 0
     monkeypatch.setenv("EVOLOCO_MEMORY_LIMIT", "3M")
-    assert runner.available_memory() == (3 * 2**20, "allowed by EVOLOCO_MEMORY_LIMIT")
+    assert memory.available_memory() == (3 * 2**20, "allowed by EVOLOCO_MEMORY_LIMIT")
 
 
 def test_check_memory_refuses_in_one_line(monkeypatch):
@@ -59,15 +59,15 @@ def test_check_memory_refuses_in_one_line(monkeypatch):
         study=types.SimpleNamespace(seeds=(0, 1), architectures=("NNType0",), algorithms=("pde",)),
     )
     monkeypatch.setenv("EVOLOCO_MEMORY_LIMIT", "64M")
-    runner.check_memory(compiled, config, 128)  # 2 MiB fits
+    memory.check_memory(compiled, config, 128)  # 2 MiB fits
     monkeypatch.setenv("EVOLOCO_MEMORY_LIMIT", "1M")
     with pytest.raises(runner.RunError) as err:
-        runner.check_memory(compiled, config, 128)
+        memory.check_memory(compiled, config, 128)
     line = str(err.value)
     assert "\n" not in line and "needs 2.0 MiB of memory (generation 0)" in line
     assert "1.0 MiB is allowed by EVOLOCO_MEMORY_LIMIT" in line
     assert "run.max_batch, now 128 at once" in line and "population 30 x 2 experiments" in line
-    assert np.isfinite(runner.program_bytes(compiled["generation 0"]))
+    assert np.isfinite(memory.program_bytes(compiled["generation 0"]))
 
 
 def test_cpu_compile_level_follows_the_work(monkeypatch):
@@ -95,7 +95,7 @@ def test_history_resumed_from_an_older_checkpoint_gets_nan_for_new_fields():
         "best_distance": np.full((1, 1, 1, 1), 2.0, np.float32),
         "low_eta": np.full((1, 1, 1, 1), 0.25, np.float32),
     }
-    joined = runner._join((older, newer))
+    joined = chunks._join((older, newer))
     np.testing.assert_array_equal(joined["generation"], [1, 2, 3])
     np.testing.assert_array_equal(joined["best_distance"].ravel(), [1.0, 1.0, 2.0])
     np.testing.assert_array_equal(joined["low_eta"].ravel(), [np.nan, np.nan, 0.25])
