@@ -98,13 +98,13 @@ BY_DESIGN = (
             "a child from three distinct survivors by the DE step; crossover per unit (a "
             "column of Ω with its switch); mutation N(0, eta) per gene"
         ),
-        "SPEC section 4, evoloco/algorithms.py; `algorithms.<name>.mutation`",
+        "SPEC section 4, evoloco/algorithms/de.py; `algorithms.<name>.mutation`",
     ),
     (
         "initial population",
         "not given",
         lambda c: "Ω ~ N(0, 1); each switch on with probability 0.5; delta, eta ~ U(0, 1)",
-        "evoloco/algorithms.py",
+        "evoloco/genome.py (init_population)",
     ),
     (
         "SPANN's survivors",
