@@ -1,5 +1,7 @@
-# The README default (`evoloco evolve`): a small SPANN study that finishes on a laptop CPU in a few
-# minutes. Same creature and algorithm as the thesis, fewer and shorter evaluations.
+# The README default (`evoloco evolve`): a small SPANN study, the same creature and algorithm as
+# the thesis with fewer and shorter evaluations. Measured on a 2-core CPU (C MuJoCo 4.1.0, load
+# 1.1-1.3): 9.7 s of evolution, 29.6 s wall with compiling, the report and the video
+# (docs/quick_run/README.md).
 #
 #   evoloco evolve                                   # this config
 #   evoloco evolve --set evolution.generations=100   # longer

@@ -1,8 +1,9 @@
 # The study of thesis chapter 3 cut down for a 2-core CPU: all four algorithms x all four
 # architectures, as configs/thesis.yaml, with fewer seeds, generations, control steps and a
 # smaller population. Its report (comparisons.md, tables/*.csv) has every comparison table.
-# Measured on a 2-core Xeon (MJX-JAX, jax 0.10.2): 755.7 s of evolution, 14 min wall with compiling
-# and the report (benchmarks/results/thesis_small_cpu.json); its report: docs/thesis_small_report/.
+# Measured on a 2-core CPU (C MuJoCo 4.1.0, jax 0.10.2, load 0.3-1.8), with NSGA-II and GDE3 beside
+# the four: 64.5 s of evolution, 104 s wall with compiling, the report and the video; its report
+# and the command: docs/thesis_small_report/.
 #
 #   evoloco study thesis_small
 creature: {}
