@@ -185,3 +185,26 @@ def test_sweep_points_of_other_shapes_or_generations_run_apart(tmp_path):
         runner.run(stopped, points[1].run_dir, resume=True)
     groups = runner.sweep_groups(points)  # one at generation 0, one at 2
     assert [[p.run_dir for p in g] for g in groups] == [[points[0].run_dir], [points[1].run_dir]]
+
+
+def test_a_sweep_stopped_side_by_side_resumes_to_the_unbroken_bits(tmp_path):
+    unbroken = made_sweep(tmp_path / "unbroken")
+    runner.run_group(runner.sweep_groups(unbroken)[0])
+    points = made_sweep(tmp_path / "stopped")
+    stopping = [
+        runner.Point(cfg.replace(p.config, run={"stop_after": 1}), p.run_dir) for p in points
+    ]
+    with pytest.raises(runner.Stopped) as stopped:
+        runner.run_group(runner.sweep_groups(stopping)[0])
+    assert stopped.value.generation == 1 and stopped.value.run_dir == tmp_path / "stopped"
+    for point in points:  # each point's own checkpoint, at the generation the program reached
+        assert rundir.checkpoint_generation(point.run_dir / rundir.CHECKPOINT) == 1
+    groups = runner.sweep_groups(points)
+    assert [len(g) for g in groups] == [2]  # together again
+    runner.run_group(groups[0])
+    for point, whole in zip(points, unbroken, strict=True):
+        got, want = results(point.run_dir), results(whole.run_dir)
+        for name in ("history.npz", "best_genomes.npz"):
+            for field, value in want[name].items():
+                assert got[name][field].tobytes() == value.tobytes(), (name, field)
+        assert [m["generation"] for m in rundir.read_metrics(point.run_dir)] == [1, 3]
