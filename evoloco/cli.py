@@ -50,7 +50,7 @@ def _persistent_compile_cache() -> None:
 
     JAX_COMPILATION_CACHE_DIR or WARP_CACHE_PATH, where set, win; EVOLOCO_COMPILE_CACHE=0 turns
     both caches off (Warp then keeps its own default cache); any value but 0 and 1 is refused
-    before a command runs (evoloco.config.environment). An empty EVOLOCO_CACHE_DIR is unset.
+    before a command runs (evoloco.environ.environment). An empty EVOLOCO_CACHE_DIR is unset.
     """
     if os.environ.get("EVOLOCO_COMPILE_CACHE", "1") == "0":
         return

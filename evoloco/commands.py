@@ -17,7 +17,7 @@ import threading
 from collections.abc import Callable
 from pathlib import Path
 
-from evoloco import chunks, devices, render, report, rundir, runner
+from evoloco import chunks, devices, environ, render, report, rundir, runner
 from evoloco import config as config_mod
 from evoloco.config import ConfigError
 from evoloco.findings import page as findings_page
@@ -489,7 +489,7 @@ def _in_worker(command: Callable[[], int], stop: runner.StopRequest) -> int:
 def run(args: argparse.Namespace) -> int:
     """Run the parsed command line (evoloco.cli parses it); returns the exit code."""
     try:
-        config_mod.environment()  # EVOLOCO_* variables, refused before anything runs
+        environ.environment()  # EVOLOCO_* variables, refused before anything runs
     except ConfigError as err:
         _error(str(err))
         return EXIT_USAGE

@@ -11,7 +11,7 @@ from typing import Any
 
 import jax
 
-from evoloco import config as config_mod
+from evoloco import environ
 from evoloco.config import Config
 from evoloco.genome import NUM_INPUTS, NUM_OUTPUTS
 
@@ -81,7 +81,7 @@ def available_memory(device: Any = None) -> tuple[int | None, str]:
         if "bytes_limit" in stats:
             free = int(stats["bytes_limit"]) - int(stats.get("bytes_in_use", 0))
             source = f"free on {getattr(device, 'device_kind', device.platform)}"
-    limit = config_mod.environment().EVOLOCO_MEMORY_LIMIT
+    limit = environ.environment().EVOLOCO_MEMORY_LIMIT
     if limit is not None:
         if free is None or limit < free:
             free, source = limit, "allowed by EVOLOCO_MEMORY_LIMIT"

@@ -44,7 +44,7 @@ import mujoco
 import numpy as np
 
 from evoloco import config as config_mod
-from evoloco import creature, report, rundir
+from evoloco import creature, environ, report, rundir
 
 BACKENDS = ("egl", "osmesa")
 INSTALL_HINT = (
@@ -310,7 +310,7 @@ def render_gait(
       OSError: the video could not be written (a full or read-only disk), naming the file.
     """
     if backends is None:
-        requested = config_mod.gl_backend()
+        requested = environ.gl_backend()
         backends = (requested,) if requested else BACKENDS
     out = Path(out)
     errors = []

@@ -31,7 +31,7 @@ import numpy as np
 from jax.experimental import multihost_utils
 
 from evoloco import config as config_mod
-from evoloco import devices, physics, programs, provenance, rollout, rundir
+from evoloco import devices, environ, physics, programs, provenance, rollout, rundir
 from evoloco import study as study_mod
 from evoloco.chunks import (
     SIGNAL_EXIT,
@@ -79,7 +79,7 @@ def versions() -> dict[str, Any]:
         "count": len(devices),
     }
     out["evoloco_commit"] = provenance.commit()  # -dirty counts untracked sources too
-    out["environment"] = config_mod.environment().model_dump()
+    out["environment"] = environ.environment().model_dump()
     return out
 
 

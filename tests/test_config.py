@@ -13,7 +13,7 @@ import pytest
 import yaml
 
 from evoloco import config as cfg
-from evoloco import yamlio
+from evoloco import environ, yamlio
 from evoloco.algorithms import ALGORITHMS
 from evoloco.config import ConfigError, load_config, load_sweep
 from evoloco.creature import QuadrupedSpec
@@ -611,11 +611,11 @@ def test_sweep_points_with_one_label_are_refused(tmp_path, sweep, label):
 
 
 def test_environment_is_validated_in_one_place():
-    env = cfg.environment({"EVOLOCO_C_THREADS": "3", "EVOLOCO_MEMORY_LIMIT": "1.5G"})
+    env = environ.environment({"EVOLOCO_C_THREADS": "3", "EVOLOCO_MEMORY_LIMIT": "1.5G"})
     assert (env.EVOLOCO_C_THREADS, env.EVOLOCO_MEMORY_LIMIT) == (3, 3 * 2**29)
-    assert cfg.environment({}) == cfg.Environment()
+    assert environ.environment({}) == environ.Environment()
     for name, bad in [("EVOLOCO_C_THREADS", x) for x in ("0", "-1", "two", " 3", "1.5")] + [
         ("EVOLOCO_MEMORY_LIMIT", x) for x in ("inf", "-5G", "lots", "0")
     ]:
         with pytest.raises(ConfigError, match=f"^{name} must be .* got {bad!r}$"):
-            cfg.environment({name: bad})
+            environ.environment({name: bad})

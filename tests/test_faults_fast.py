@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 import yaml
 
-from evoloco import cli, commands, memory, render, rundir, runner, yamlio
+from evoloco import cli, commands, environ, memory, render, rundir, runner, yamlio
 from evoloco import config as cfg
 from evoloco.config import ConfigError
 
@@ -217,17 +217,19 @@ def test_environment_variables_are_checked(monkeypatch, tmp_path):
     # 7f, 8b: EVOLOCO_COMPILE_CACHE=banana was taken; MUJOCO_GL=bogus was blamed on OpenGL
     refused(
         r"EVOLOCO_COMPILE_CACHE must be 1 .* or 0 .* got 'banana'",
-        cfg.environment,
+        environ.environment,
         {"EVOLOCO_COMPILE_CACHE": "banana"},
     )
     refused(
         r"MUJOCO_GL must be one of egl, osmesa, glfw .* got 'bogus'",
-        cfg.environment,
+        environ.environment,
         {"MUJOCO_GL": "bogus"},
     )
-    refused("got 'bogus'", cfg.environment, {"EVOLOCO_MUJOCO_GL": "bogus", "MUJOCO_GL": "disable"})
-    assert cfg.gl_backend({"EVOLOCO_MUJOCO_GL": "OSMesa"}) == "osmesa"
-    assert cfg.gl_backend({"MUJOCO_GL": "disable"}) == ""
+    refused(
+        "got 'bogus'", environ.environment, {"EVOLOCO_MUJOCO_GL": "bogus", "MUJOCO_GL": "disable"}
+    )
+    assert environ.gl_backend({"EVOLOCO_MUJOCO_GL": "OSMesa"}) == "osmesa"
+    assert environ.gl_backend({"MUJOCO_GL": "disable"}) == ""
     # 7f: an empty EVOLOCO_CACHE_DIR is unset (it made ./jax)
     for name in ("JAX_COMPILATION_CACHE_DIR", "WARP_CACHE_PATH", "EVOLOCO_COMPILE_CACHE"):
         monkeypatch.delenv(name, raising=False)

@@ -111,7 +111,7 @@ ENTRY = "cli"  # the entry point: it imports the commands (and JAX) once the com
 def test_no_import_cycle_among_evoloco_modules():
     graph, inner = _graph()
     assert "runner" in graph and "rundir" in graph["runner"]
-    assert "physics" in graph["rollout"] and "physics" in graph["config"]  # its Settings
+    assert "physics" in graph["rollout"] and "physics" in graph["config_schema"]  # its Settings
     assert "mujoco_c" not in graph  # the C half lives in physics/ (one node)
     with_inner = {m: graph[m] | {n for _, n in inner[m]} for m in graph}
     assert _cycles(with_inner) == []

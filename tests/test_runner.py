@@ -14,7 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from evoloco import chunks, creature, memory, physics, programs, rundir, runner
+from evoloco import chunks, creature, environ, memory, physics, programs, rundir, runner
 from evoloco import config as cfg
 
 N = 1 << 18  # float32: 1 MiB per array
@@ -34,7 +34,7 @@ def test_program_bytes_counts_arguments_outputs_and_donations():
 
 def test_memory_limit_is_parsed_and_validated_in_config():
     def limit(text):
-        return cfg.environment({"EVOLOCO_MEMORY_LIMIT": text}).EVOLOCO_MEMORY_LIMIT
+        return environ.environment({"EVOLOCO_MEMORY_LIMIT": text}).EVOLOCO_MEMORY_LIMIT
 
     assert limit("8G") == 8 * 2**30
     assert limit("512MiB") == 512 * 2**20
