@@ -51,143 +51,48 @@ import secrets
 import shutil
 import warnings
 import zipfile
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
-from typing import IO, Any
+from typing import Any
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 
-from evoloco import algorithms
 from evoloco import config as config_mod
+from evoloco.checkpoints import checkpoint_generation as checkpoint_generation
+from evoloco.checkpoints import load_checkpoint as load_checkpoint
+from evoloco.checkpoints import recorded_setups as recorded_setups
+from evoloco.checkpoints import save_checkpoint as save_checkpoint
+from evoloco.checkpoints import verify_setup
 from evoloco.config import Config
 from evoloco.logs import log  # the package's logger (evoloco.logs); importers use it from here too
-
-CONFIG = "config.yaml"
-SETUP = "setup.json"
-VERSIONS = "versions.json"
-CHECKPOINT = "checkpoint.npz"
-HISTORY = "history.npz"
-BEST_GENOMES = "best_genomes.npz"
-FRONTS = "fronts.json"
-SUMMARY = "summary.md"
-TTEST = "ttest.md"
-GAIT = "gait.npz"
-PLOTS = "plots"
-SWEEP = "sweep.json"
-METRICS = "metrics.jsonl"
-# the versions.json entries that are version strings (runner.versions writes them)
-VERSIONED = ("evoloco", "jax", "jaxlib", "mujoco", "mujoco-mjx", "warp-lang", "numpy", "scipy")
-CHECKPOINT_FORMAT = 2  # 2: the default repair of self-adapted rates is no longer "clip"
-
-
-class RunDirError(RuntimeError):
-    """A run directory that cannot be used: missing, incomplete, in use, or a refused checkpoint."""
-
-
-# ----------------------------------------------------------------------------- writing
-
-
-def atomic_write(path: Path, write: Callable[[IO[bytes]], Any]) -> None:
-    """Call write(file) on a temporary file next to `path`, then rename it to `path`.
-
-    The temporary name is unique (random, created exclusively), so concurrent writers never share
-    one; it is created with mode 0666 less the umask, as any file the user makes, and the rename
-    keeps that mode. On any error it is removed and `path` is left as it was; an OSError (a full
-    disk, a read-only folder) names `path`, whatever call gave it.
-    """
-    path = Path(path)
-    tmp = path.parent / f".{path.name}.{secrets.token_hex(8)}.tmp"
-    try:
-        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_CLOEXEC, 0o666)
-    except OSError as err:
-        raise OSError(err.errno, err.strerror, str(path)) from None
-    try:
-        with os.fdopen(fd, "wb") as f:
-            write(f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException as err:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        if isinstance(err, OSError) and err.errno is not None:
-            raise OSError(err.errno, err.strerror, str(path)) from None
-        raise
-
-
-def write_text(path: Path, text: str) -> None:
-    atomic_write(path, lambda f: f.write(text.encode("utf-8")))
-
-
-def write_npz(path: Path, **arrays: Any) -> None:
-    """arrays as a compressed .npz (lossless: the fronts are mostly NaN and shrink 3-10x)."""
-    atomic_write(path, lambda f: np.savez_compressed(f, **arrays))
-
-
-FRONT_FIELDS = ("front_distance", "front_hidden")
-FRONT_KEYS = (*FRONT_FIELDS, "front_generation")  # the history fields on the fronts' axis G'
-
-
-def front_generations(history: dict[str, np.ndarray]) -> np.ndarray:
-    """The generations the history's fronts belong to, (G',): `front_generation` where the fronts
-    were thinned (thin_fronts), else every generation of `generation`."""
-    return history.get("front_generation", history["generation"])
-
-
-def thin_fronts(history: dict[str, np.ndarray], every: int) -> dict[str, np.ndarray]:
-    """The history with its fronts (front_*, (G', ...)) kept for the generations g with
-    g % every == 0 and for the last generation only, and `front_generation` (G',) naming them.
-
-    The kept set depends on the last generation alone, so a run thinned at every checkpoint and
-    resumed keeps the same fronts as one thinned once at its end. Other fields are untouched."""
-    if not len(history.get("generation", ())) or not any(k in history for k in FRONT_FIELDS):
-        return history
-    if every == 1 and "front_generation" not in history:  # every generation's fronts kept
-        return history
-    gens = np.asarray(front_generations(history))
-    keep = (gens % every == 0) | (gens == np.asarray(history["generation"])[-1])
-    thinned = {k: history[k][keep] for k in FRONT_FIELDS if k in history}
-    return {**history, **thinned, "front_generation": gens[keep]}
-
-
-def read_npz(path: Path) -> dict[str, np.ndarray]:
-    """The arrays of an .npz file; ValueError for a file that is not one (numpy's own message
-    suggests allow_pickle, which evoloco never uses)."""
-    if Path(path).is_file() and not zipfile.is_zipfile(path):
-        raise ValueError("not an .npz (zip) archive")
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            return {k: z[k] for k in z.files}
-    except ValueError as err:
-        if "allow_pickle" in str(err):
-            raise ValueError("it holds pickled objects, which evoloco never writes") from None
-        raise
-
-
-def _json_default(value: Any) -> Any:
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    raise TypeError(f"not JSON serialisable: {type(value)}")
-
-
-def to_json(obj: Any) -> str:
-    """JSON with NaN and inf written as null."""
-
-    def clean(v: Any) -> Any:
-        if isinstance(v, float) and not math.isfinite(v):
-            return None
-        if isinstance(v, dict):
-            return {k: clean(x) for k, x in v.items()}
-        if isinstance(v, (list, tuple)):
-            return [clean(x) for x in v]
-        return v
-
-    return json.dumps(clean(json.loads(json.dumps(obj, default=_json_default))), indent=1)
-
+from evoloco.runfiles import (
+    BEST_GENOMES,
+    CHECKPOINT,
+    CONFIG,
+    FRONTS,
+    GAIT,
+    HISTORY,
+    METRICS,
+    PLOTS,
+    SETUP,
+    SWEEP,
+    VERSIONED,
+    VERSIONS,
+    RunDirError,
+    read_npz,
+    short,
+    to_json,
+    write_npz,
+    write_text,
+)
+from evoloco.runfiles import CHECKPOINT_FORMAT as CHECKPOINT_FORMAT
+from evoloco.runfiles import FRONT_FIELDS as FRONT_FIELDS
+from evoloco.runfiles import FRONT_KEYS as FRONT_KEYS
+from evoloco.runfiles import SUMMARY as SUMMARY
+from evoloco.runfiles import TTEST as TTEST
+from evoloco.runfiles import atomic_write as atomic_write
+from evoloco.runfiles import front_generations as front_generations
+from evoloco.runfiles import thin_fronts as thin_fronts
 
 # ----------------------------------------------------------------------------- the directory
 
@@ -413,7 +318,7 @@ def checked_versions(run_dir: Path) -> dict[str, Any]:
                 if k in VERSIONED and not isinstance(v, (str, type(None)))
             ]
             if bad:
-                why = f"its {bad[0]} is {_short(recorded[bad[0]])}, not a version string"
+                why = f"its {bad[0]} is {short(recorded[bad[0]])}, not a version string"
     if why:
         raise RunDirError(
             f"{path}: {why}; it records the library versions the run's physics was made with, "
@@ -426,225 +331,10 @@ def save_config(run_dir: Path, config: Config) -> None:
     """setup.json (the experiment, which a resume never changes), then config.yaml."""
     setup = {
         "experiment_hash": config_mod.experiment_hash(config),
-        "experiment": _experiment(config),
+        "experiment": config_mod.experiment_dict(config),
     }
     write_text(Path(run_dir) / SETUP, json.dumps(setup, indent=1, sort_keys=True) + "\n")
     write_text(Path(run_dir) / CONFIG, config_mod.to_yaml(config))
-
-
-# ----------------------------------------------------------------------------- checkpoints
-
-
-def save_checkpoint(
-    path: Path,
-    state: Any,
-    history: dict[str, np.ndarray],
-    config: Config,
-    best: dict[str, np.ndarray] | None = None,
-) -> None:
-    """State (any pytree with a `generation` leaf) and history so far, with what checks a resume;
-    `best`: the best genomes so far (as save_results takes them), for a partial report."""
-    leaves, treedef = jax.tree_util.tree_flatten(state)
-    leaves = jax.device_get(leaves)
-    meta = {
-        "format": CHECKPOINT_FORMAT,
-        "generation": int(np.asarray(state.generation)),
-        "config_hash": config_mod.config_hash(config),
-        "experiment_hash": config_mod.experiment_hash(config),
-        "treedef": str(treedef),
-        "config": _experiment(config),
-        "num_leaves": len(leaves),
-        "history_fields": sorted(history),
-    }
-    arrays = {f"state/{i:05d}": np.asarray(leaf) for i, leaf in enumerate(leaves)}
-    arrays.update({f"history/{k}": np.asarray(v) for k, v in history.items()})
-    arrays.update({f"best/{k}": np.asarray(v) for k, v in (best or {}).items()})
-    arrays["meta"] = np.array(json.dumps(meta))
-    write_npz(path, **arrays)
-
-
-def _experiment(config: Config) -> dict[str, Any]:
-    """What experiment_hash covers, as plain values."""
-    return config_mod.experiment_dict(config)
-
-
-def _flat(d: Any, prefix: str = "") -> dict[str, Any]:
-    if not isinstance(d, dict):
-        return {prefix.rstrip("."): d}
-    return {k: v for key, x in d.items() for k, v in _flat(x, f"{prefix}{key}.").items()}
-
-
-def _checkpoint_meta(path: Path) -> dict[str, Any] | None:
-    """The metadata of the checkpoint at `path`; None where there is none readable (a corrupt one
-    is refused by whatever reads it: load_checkpoint, load_results)."""
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            meta = json.loads(str(z["meta"]))
-    except Exception:  # no readable checkpoint, whatever the reason
-        return None
-    return meta if isinstance(meta, dict) else None
-
-
-def recorded_setups(run_dir: Path) -> list[tuple[str, str, str, dict[str, Any]]]:
-    """What a run records of its experiment: (file, kind, hash, values) from setup.json and from
-    the checkpoint, where they exist; kind is "experiment" (config_mod.experiment_hash) or, for a
-    checkpoint older than it, "config" (config_mod.config_hash). [] for a run directory older
-    than both (nothing to compare). RunDirError for a setup.json that is not one."""
-    run_dir = Path(run_dir)
-    out: list[tuple[str, str, str, dict[str, Any]]] = []
-    path = run_dir / SETUP
-    if path.exists() or path.is_symlink():
-        try:
-            setup = json.loads(path.read_text(encoding="utf-8"))
-            digest, values = setup["experiment_hash"], setup.get("experiment") or {}
-            if not (isinstance(digest, str) and isinstance(values, dict)):
-                raise TypeError("experiment_hash must be a string, experiment a mapping")
-        except (OSError, UnicodeDecodeError, ValueError, KeyError, TypeError) as err:
-            raise RunDirError(
-                f"{path} is unreadable or corrupt ({type(err).__name__}: {err}); it records the "
-                "experiment the run was made for: restore it from a copy of the run, or remove "
-                f"it to check {CONFIG} against the checkpoint alone"
-            ) from None
-        out.append((SETUP, "experiment", digest, values))
-    meta = _checkpoint_meta(run_dir / CHECKPOINT)
-    if meta is not None and isinstance(meta.get("experiment_hash"), str):
-        out.append((CHECKPOINT, "experiment", meta["experiment_hash"], meta.get("config") or {}))
-    elif meta is not None and isinstance(meta.get("config_hash"), str):
-        out.append((CHECKPOINT, "config", meta["config_hash"], {}))
-    return out
-
-
-def verify_setup(run_dir: Path, config: Config) -> None:
-    """Refuse (RunDirError) a run whose config.yaml (`config`, as loaded from it) gives another
-    experiment than the run recorded (setup.json, and its checkpoint where there is one): an edit
-    after the run started, which a report, video, reproduction or resume would otherwise show or
-    continue as if it were the run's. Only run.* settings and evolution.generations (an extended
-    run) may differ. Used by load_run_config, so by report, render and resume."""
-    for where, kind, stored, values in recorded_setups(run_dir):
-        given = (config_mod.experiment_hash if kind == "experiment" else config_mod.config_hash)(
-            config
-        )
-        if stored == given:
-            continue
-        # a run from before issue 38 names the physics keys at their old places
-        was = _flat(config_mod.moved_keys(values, quiet=True))
-        now = _flat(_experiment(config))
-        changed = [k for k in sorted(set(was) | set(now)) if was.get(k) != now.get(k)]
-        what = (
-            f": {changed[0]} is {_short(now.get(changed[0]))} there, "
-            f"{_short(was.get(changed[0]))} in the run"
-            if was and changed
-            else ""
-        )
-        raise RunDirError(
-            f"{Path(run_dir) / CONFIG} was changed after the run ({kind} hash {given[:12]}, its "
-            f"{where}'s {stored[:12]}{what}); restore the run's {CONFIG} (only run.* settings "
-            "may change after a run starts)"
-        )
-
-
-def _short(value: Any) -> str:
-    text = repr(value)
-    return text if len(text) <= 60 else text[:57] + "..."
-
-
-def checkpoint_generation(path: Path) -> int:
-    """Generation of the checkpoint at `path`, 0 if there is none readable."""
-    try:
-        return int((_checkpoint_meta(path) or {})["generation"])
-    except (KeyError, TypeError, ValueError):
-        return 0
-
-
-def _default_repair(config: Config) -> list[str]:
-    """The study's self-adaptive algorithms that take the default repair (none given)."""
-    return [
-        name
-        for name in config.study.algorithms
-        if "repair" in algorithms.option_docs(algorithms.lookup(name).options)
-        and "repair" not in (config.algorithms.get(name) or {})
-    ]
-
-
-def load_checkpoint(
-    path: Path, abstract_state: Any, config: Config
-) -> tuple[Any, dict[str, np.ndarray]]:
-    """Restore (state, history) from `path`, refusing anything that does not fit: the config hash,
-    the state's structure, shapes and dtypes (`abstract_state`, e.g. jax.eval_shape(study.init)),
-    the generation counters."""
-
-    def refuse(why: str) -> RunDirError:
-        return RunDirError(f"refusing checkpoint {path}: {why}. Nothing was changed.")
-
-    try:
-        files = read_npz(path)
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError) as err:
-        raise refuse(f"it is corrupt or unreadable ({type(err).__name__}: {err})") from None
-    try:
-        meta = json.loads(str(files.pop("meta")))
-        older_rule = _default_repair(config)
-        if meta.get("format") == 1 and older_rule:
-            raise refuse(
-                f"it was written before the default rate rule of {', '.join(older_rule)} changed "
-                "from clip (docs/self_adaptation.md), so its run would go on under another "
-                "rule; finish it with the evoloco of its versions.json, or start it again"
-            )
-        if meta.get("format") not in (1, CHECKPOINT_FORMAT):
-            raise refuse(f"format {meta.get('format')!r}, expected {CHECKPOINT_FORMAT}")
-        generation = int(meta["generation"])
-        stored_hash, treedef_text, n = meta["config_hash"], meta["treedef"], meta["num_leaves"]
-    except RunDirError:
-        raise
-    except (KeyError, ValueError, TypeError) as err:
-        raise refuse(f"its metadata is missing or corrupt ({err})") from None
-    # experiment_hash leaves evolution.generations out (a run may be extended); checkpoints
-    # written before it existed have config_hash only
-    if "experiment_hash" in meta:
-        stored_hash, expected_hash = meta["experiment_hash"], config_mod.experiment_hash(config)
-    else:
-        expected_hash = config_mod.config_hash(config)
-    if stored_hash != expected_hash:
-        raise refuse(
-            f"it was written for a different config (hash {stored_hash[:12]}, the run "
-            f"directory's config.yaml gives {expected_hash[:12]}); only run.* settings may change "
-            "between a run and its resume"
-        )
-    ref_leaves, ref_treedef = jax.tree_util.tree_flatten(abstract_state)
-    if str(ref_treedef) != treedef_text or len(ref_leaves) != n:
-        raise refuse("its state has a different structure from this study's")
-    leaves = []
-    for i, ref in enumerate(ref_leaves):
-        key = f"state/{i:05d}"
-        if key not in files:
-            raise refuse(f"state leaf {i} is missing")
-        arr = files[key]
-        if tuple(arr.shape) != tuple(ref.shape) or arr.dtype != ref.dtype:
-            raise refuse(
-                f"state leaf {i} is {arr.dtype}{list(arr.shape)}, this study expects "
-                f"{ref.dtype}{list(ref.shape)}"
-            )
-        leaves.append(jnp.asarray(arr))
-    state = jax.tree_util.tree_unflatten(ref_treedef, leaves)
-    if int(np.asarray(state.generation)) != generation:
-        raise refuse("its generation counter disagrees with its metadata")
-    history = {k[len("history/") :]: v for k, v in files.items() if k.startswith("history/")}
-    fronts = {k: v for k, v in history.items() if k in FRONT_KEYS}
-    per_generation = [v for k, v in history.items() if k not in fronts]
-    if len({len(v) for v in per_generation}) > 1:
-        raise refuse("its history fields have different lengths")
-    if "front_generation" not in history and fronts:
-        fronts["front_generation"] = history.get("generation", ())
-    if len({len(v) for v in fronts.values()}) > 1:
-        raise refuse("its fronts and their front_generation have different lengths")
-    gens = history.get("generation")
-    if gens is not None and len(gens) and int(gens[-1]) != generation:
-        raise refuse("its history does not end at its state's generation")
-    if generation > config.evolution.generations:
-        raise refuse(
-            f"it is at generation {generation}, beyond evolution.generations = "
-            f"{config.evolution.generations}"
-        )
-    return state, history
 
 
 # ----------------------------------------------------------------------------- results
@@ -801,7 +491,7 @@ def sweep_points(parent: Path) -> list[str]:
         plain = label not in ("", ".", "..") and "/" not in label and "\0" not in label
         if not plain or (inside / label).resolve().parent != inside:
             raise RunDirError(
-                f"{path} is corrupt: its point {_short(label)} is not a folder inside the sweep "
+                f"{path} is corrupt: its point {short(label)} is not a folder inside the sweep "
                 "(a label is a plain folder name, no '/', '..' or link out); restore sweep.json"
             )
     if len(set(points)) != len(points):
