@@ -143,7 +143,9 @@ if pieces:
     print(f"last piece: {b - a} generations in {wall} s, {per} s a generation at mean load {load}")
     total = sum(int(re.search(r"(\d+) s wall", p)[1]) for p in pieces)
     print(f"{len(pieces)} pieces, {total / 3600:.2f} h of wall time in all")
-speed = run.parent / "thesis_speed_c_cpu.json"
+# the run itself timed at idle (thesis_speed --watch), else the design timed in a process of its own
+speeds = [run.parent / f"thesis_speed_c_cpu{s}.json" for s in ("_watch", "")]
+speed = next((s for s in speeds if s.exists()), speeds[-1])
 if speed.exists():
     rows = json.loads(speed.read_text())["rows"]
     best = min(r["seconds_per_generation"] for r in rows)
