@@ -255,10 +255,12 @@ def test_the_algorithm_says_its_lowest_rate():
     floor, clip = make("spann"), make("sde", repair="clip")
     assert floor.lowest_rate == al.RATE_FLOOR and clip.lowest_rate == 0.0
     assert make("pde").lowest_rate == 0.0 and make("nsga2").lowest_rate == 0.0
-    # the lowest rate a child gets: a population of rates at 0 gives children at the floor
+    # the lowest rate a child gets: a population of rates at 0 gives children at the floor (one
+    # compiled generation each, SPANN's that of `history`; every child enters, as tested above)
     pop = zeros_population(CHEAP_POP)
-    for alg in (floor, clip):
+    for alg, (name, options) in ((floor, ("spann", {})), (clip, ("sde", {"repair": "clip"}))):
         state = alg.init(pop, CHEAP["aligned"](pop)[0], KEY)
-        proposal = alg.propose(state, jax.random.key(3))
-        kids = np.asarray(proposal.population.delta)[~np.asarray(proposal.survivors)]
+        new, info = stepper(name, "aligned", **options)(state, jax.random.key(3))
+        np.testing.assert_array_equal(info.accepted, ~info.survivors)
+        kids = np.asarray(new.population.delta)[np.asarray(info.accepted)]
         assert kids.size and (kids == np.float32(alg.lowest_rate)).all()

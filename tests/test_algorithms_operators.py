@@ -155,11 +155,26 @@ def expected_child_rate(repair, a, b, c):
     return scipy.stats.norm.expect(lambda z: f(a + z * (b - c)))
 
 
+SELF_ADAPTED = (0.2, 0.5, 0.9)  # the survivors' delta and eta
+
+
+@pytest.fixture(scope="module")
+def self_adapted_children():
+    """{repair: the children (a host Genome)} of survivors whose rates are SELF_ADAPTED, under
+    each rule of al.REPAIRS from one key, made by one compiled program: the rules share the
+    parents and genes, so it compiles in about a third of the time of one program per rule."""
+    pop, survivors = operator_population((0.0,) * 3, (0, 0, 0), SELF_ADAPTED, SELF_ADAPTED)
+
+    def every_rule(key, pop, survivors):
+        return {r: al.children(key, pop, survivors, al.Variation(repair=r))[0] for r in al.REPAIRS}
+
+    return jax.device_get(jax.jit(every_rule)(jax.random.key(5), pop, survivors))
+
+
 @pytest.mark.parametrize("repair", al.REPAIRS)
-def test_self_adapted_rates(repair):
-    deltas = (0.2, 0.5, 0.9)
-    pop, survivors = operator_population((0.0,) * 3, (0, 0, 0), deltas, deltas)
-    kids = jax.device_get(children(jax.random.key(5), pop, survivors, al.Variation(repair=repair)))
+def test_self_adapted_rates(self_adapted_children, repair):
+    deltas = SELF_ADAPTED
+    kids = self_adapted_children[repair]
     # E over the 6 orders of three distinct parents
     want = np.mean([expected_child_rate(repair, *p) for p in itertools.permutations(deltas)])
     lowest = 0.01 if repair in ("floor", "lognormal") else 0.0

@@ -28,7 +28,9 @@ def _engine() -> physics.Engine:
 
 @pytest.fixture(scope="module")
 def model():
-    return _engine().host
+    """The host model the engine is built from (physics.prepare's creature.build_model), without
+    the engine: the C tests need no MJX model on the device (whose home compiles for seconds)."""
+    return creature.build_model(SPEC)
 
 
 def _zero_genome():
