@@ -1,7 +1,9 @@
 """Suite-wide collection rules (tests/ and notebooks/): the notebooks and the tests of SLOW belong
 to the slow tier (beside the files marked slow as a whole: the CLI and fault subprocesses, Warp,
-sharding), and tests marked multihost are deselected unless the -m expression names them
-(`pytest -m multihost tests/test_sharding.py`)."""
+sharding), the files of LONGEST run first, and tests marked multihost are deselected unless the
+-m expression names them (`pytest -m multihost tests/test_sharding.py`)."""
+
+import collections
 
 import pytest
 
@@ -49,12 +51,36 @@ SLOW = (
     "tests/test_tables.py::test_tiny_thesis_small_report_has_every_table",
 )
 
+# The fast tier's longest files, longest first (benchmarks/results/test_tiers_fast_cpu.json), run
+# before the others, which follow by their number of tests, most first. xdist hands whole files to
+# its workers in the order collected (`--dist loadfile --no-loadscope-reorder`, pyproject): its
+# own order, by the number of tests alone, started files of few long tests (the golden resume's
+# study) last, and one worker worked on while the other idled.
+LONGEST = (
+    "tests/test_evosax.py",
+    "tests/test_algorithms_de.py",
+    "tests/test_baselines.py",
+    "tests/test_algorithms_operators.py",
+    "tests/test_golden.py",
+    "tests/test_rollout.py",
+    "tests/test_mujoco_c.py",
+    "tests/test_pareto.py",
+)
+
 
 @pytest.hookimpl(tryfirst=True)
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     for item in items:
         if item.path.suffix == ".ipynb" or item.nodeid.startswith(SLOW):
             item.add_marker(pytest.mark.slow)
+    tests = collections.Counter(item.nodeid.partition("::")[0] for item in items)
+    first = {name: rank for rank, name in enumerate(LONGEST)}
+
+    def order(item: pytest.Item) -> tuple[int, int]:  # stable: a file's tests stay together
+        file = item.nodeid.partition("::")[0]
+        return first.get(file, len(LONGEST)), -tests[file]
+
+    items.sort(key=order)
     if "multihost" in (config.option.markexpr or ""):
         return
     kept = [item for item in items if item.get_closest_marker("multihost") is None]
