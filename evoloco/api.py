@@ -25,7 +25,7 @@ from evoloco import devices, physics, render, report, rollout, rundir, runner, s
 from evoloco.config import Config
 from evoloco.controllers import ARCHITECTURES
 from evoloco.genome import Genome
-from evoloco.logs import Callback, TensorBoard, log, warn
+from evoloco.logs import Callback, log, tensorboard_callbacks, warn
 
 Evaluate = Callable[[Genome], tuple[jax.Array, jax.Array]]
 """population (N, ...) -> (objectives (N, 2) float32, minimised: (-f1, f2); failed (N,) bool)"""
@@ -140,24 +140,20 @@ def run(
     """
     if not isinstance(config, Config):
         config = config_mod.load_config(config)
-    writer = None
-    if tensorboard:
-        writer = TensorBoard(None if tensorboard is True else tensorboard)
-        callbacks = (writer, *callbacks)  # first: the events are on disk when the others run
-    finished = (
-        resume
-        and run_dir is not None
-        and rundir.finished_generations(Path(run_dir)) >= config.evolution.generations
-    )
-    try:
-        done = runner.run(config, run_dir, resume=resume, callbacks=callbacks)
-    except runner.Stopped as stopped:
-        if stopped.interrupted:
-            raise
-        return rundir.load_results(stopped.run_dir)
-    finally:
-        if writer is not None:
-            writer.close()
+    with tensorboard_callbacks(tensorboard) as board:
+        finished = (
+            resume
+            and run_dir is not None
+            and rundir.finished_generations(Path(run_dir)) >= config.evolution.generations
+        )
+        # the event files first: on disk when the other callbacks run
+        callbacks = (*board, *callbacks)
+        try:
+            done = runner.run(config, run_dir, resume=resume, callbacks=callbacks)
+        except runner.Stopped as stopped:
+            if stopped.interrupted:
+                raise
+            return rundir.load_results(stopped.run_dir)
     if report_and_video and not finished:
         _report(done, config)
     return rundir.load_results(done)

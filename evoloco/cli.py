@@ -72,6 +72,7 @@ examples:
   evoloco evolve --set evolution.generations=50   any config value can be overridden
   evoloco study thesis                            the thesis study (Table 3.4; GPU recommended)
   evoloco study --resume runs/thesis              continue a stopped run
+  evoloco study thesis --tensorboard              watch it: tensorboard --logdir runs
   evoloco evolve --resume runs/x --generations 50 extend a run to 50 generations
   evoloco report runs/thesis                      tables and plots from saved results
   evoloco render runs/thesis --arch NNType3       video of the best NNType3 gait
@@ -119,6 +120,15 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-video", action="store_true", help="skip the video of the best gait")
     p.add_argument("--no-plots", action="store_true", help="skip the plots")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--tensorboard",
+        nargs="?",
+        const=True,
+        metavar="DIR",
+        help="write each generation's metrics as TensorBoard event files as the run goes, into "
+        "DIR (default: RUN_DIR/tensorboard; a CONFIG goes before the flag: study thesis "
+        "--tensorboard); needs tensorboardX (the tensorboard extra); not for a sweep",
+    )
 
 
 def _build_parser() -> argparse.ArgumentParser:

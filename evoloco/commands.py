@@ -14,11 +14,11 @@ import signal
 import subprocess
 import sys
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from evoloco import config as config_mod
-from evoloco import devices, render, report, rundir, runner
+from evoloco import devices, logs, render, report, rundir, runner
 from evoloco.config import ConfigError
 from evoloco.findings import page as findings_page
 from evoloco.findings import runs as findings_runs
@@ -174,10 +174,30 @@ def _resume(args: argparse.Namespace, stop: runner.StopRequest) -> int:
         )
     overrides = _generations_override(args) + _run_overrides(args)
     if rundir.is_sweep(run_dir):
+        _no_tensorboard_for_a_sweep(args)
         return _run_sweep_dir(run_dir, overrides, stop)
     config = rundir.load_run_config(run_dir, overrides)
-    _run_and_report(config, stop, run_dir, resume=True)
+    with contextlib.ExitStack() as stack:
+        _run_and_report(config, stop, run_dir, resume=True, callbacks=_callbacks(args, stack))
     return EXIT_OK
+
+
+def _callbacks(args: argparse.Namespace, stack: contextlib.ExitStack) -> tuple[logs.Callback, ...]:
+    """The metrics callbacks the command line asks for, closed with `stack`: --tensorboard [DIR]'s
+    event files (logs.tensorboard_callbacks, as evoloco.run(tensorboard=...)). Made before the
+    run compiles anything: without tensorboardX, a one-line usage error."""
+    try:
+        return stack.enter_context(logs.tensorboard_callbacks(args.tensorboard))
+    except ModuleNotFoundError as err:
+        raise ConfigError(f"--tensorboard: {err}") from None
+
+
+def _no_tensorboard_for_a_sweep(args: argparse.Namespace) -> None:
+    if args.tensorboard:
+        raise ConfigError(
+            "--tensorboard: not for a sweep (yet); run one of its points as a study of its own "
+            "to watch it, or read each point's metrics.jsonl"
+        )
 
 
 def _generations_override(args: argparse.Namespace) -> list[str]:
@@ -196,10 +216,11 @@ def _run_and_report(
     stop: runner.StopRequest,
     run_dir: Path | None = None,
     resume: bool = False,
+    callbacks: Sequence[logs.Callback] = (),
 ) -> Path:
     """run -> report -> video -> summary on stdout (a resume of a finished run: nothing)."""
     finished = resume and rundir.finished_generations(run_dir) >= config.evolution.generations
-    run_dir = runner.run(config, run_dir, resume=resume, stop=stop)
+    run_dir = runner.run(config, run_dir, resume=resume, stop=stop, callbacks=callbacks)
     if finished:
         return run_dir
     # The report and video are made under the run's lock from what the directory holds then, so
@@ -231,7 +252,8 @@ def cmd_evolve(args: argparse.Namespace, stop: runner.StopRequest) -> int:
     name = args.config or "quick"
     config = config_mod.load_config(name, shortcuts + _run_overrides(args))
     _log_base(name)
-    _run_and_report(config, stop)
+    with contextlib.ExitStack() as stack:
+        _run_and_report(config, stop, callbacks=_callbacks(args, stack))
     return EXIT_OK
 
 
@@ -247,8 +269,10 @@ def cmd_study(args: argparse.Namespace, stop: runner.StopRequest) -> int:
     points = config_mod.load_sweep(args.config, _generations_override(args) + _run_overrides(args))
     _log_base(args.config)
     if len(points) == 1 and points[0][0] == "":
-        _run_and_report(points[0][1], stop)
+        with contextlib.ExitStack() as stack:
+            _run_and_report(points[0][1], stop, callbacks=_callbacks(args, stack))
         return EXIT_OK
+    _no_tensorboard_for_a_sweep(args)
     # A sweep: runs/<name>/<label>/ per point; every directory is made before the first runs.
     first = points[0][1]
     parent_cfg = config_mod.replace(first, run={"name": first.run.name or Path(args.config).stem})

@@ -10,20 +10,22 @@
 - `TensorBoard` is such a callback: it writes f1, f2, the hypervolume, the self-adapted rates,
   the front's size and the failed simulations of every generation into event files under the run
   directory (tensorboardX, the `tensorboard` extra), flushed as each generation arrives, so
-  `tensorboard --logdir runs` shows the curves while the run goes on.
+  `tensorboard --logdir runs` shows the curves while the run goes on; `tensorboard_callbacks`
+  makes it for a run's `tensorboard` option (`evoloco.run`'s, the command line's --tensorboard).
 
 This module imports only the standard library and NumPy: the command line loads it before JAX.
 """
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
 import os
 import sys
 import time
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -173,3 +175,19 @@ class TensorBoard:
         if self._events is not None:
             self._events.close()
             self._events = None
+
+
+@contextlib.contextmanager
+def tensorboard_callbacks(where: bool | str | os.PathLike | None) -> Iterator[tuple[Callback, ...]]:
+    """The callbacks a run's `tensorboard` option asks for (`evoloco.run(tensorboard=...)`, the
+    command line's --tensorboard [DIR]), closed on leaving: True, one `TensorBoard` writing into
+    RUN_DIR/tensorboard; a path, one writing there; False or None, none. Made on entering, so that
+    a missing tensorboardX (ModuleNotFoundError) stops a run before it compiles anything."""
+    if not where:
+        yield ()
+        return
+    writer = TensorBoard(None if where is True else where)
+    try:
+        yield (writer,)
+    finally:
+        writer.close()

@@ -1,6 +1,7 @@
 """evoloco.logs: the evoloco logger and the command line's lines, per-generation metrics against
 NumPy loops over the saved history, and TensorBoard event files read back by TensorBoard's own
-reader while and after a run (with a stop, a resume and a callback that fails)."""
+reader while and after a run (with a stop, a resume and a callback that fails), and the command
+line's --tensorboard."""
 
 import logging
 import math
@@ -11,7 +12,7 @@ import pytest
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 import evoloco
-from evoloco import logs, rundir
+from evoloco import cli, commands, logs, rundir
 
 TINY = [
     "evolution.population=8",
@@ -185,3 +186,46 @@ def test_tensorboard_without_tensorboardx_says_how_to_install(monkeypatch):
     monkeypatch.setitem(sys.modules, "tensorboardX", None)
     with pytest.raises(ModuleNotFoundError, match=r"pip install .*evoloco\[tensorboard\]"):
         logs.TensorBoard()
+
+
+def _command(argv: list[str]) -> int:
+    """`evoloco ARGV` in this process (its exit code): evoloco.cli's parser, commands.run."""
+    return commands.run(cli._build_parser().parse_args(argv))
+
+
+def test_the_command_line_writes_the_events_and_a_resume_takes_the_flag(tmp_path):
+    """`evoloco evolve --tensorboard` stopped after generation 1 (run.stop_after), then `evoloco
+    study --resume RUN_DIR --tensorboard DIR`: generation 1's events in RUN_DIR/tensorboard,
+    generation 2's in DIR, each the metrics of the history by loops over the seeds."""
+    sets = [*TINY, "evolution.generations=2", "run.stop_after=1"]
+    flags = [x for s in sets for x in ("--set", s)] + ["--out-dir", str(tmp_path), "--name", "tb"]
+    assert _command(["evolve", *flags, "--no-plots", "--tensorboard"]) == 0
+    run_dir, elsewhere = tmp_path / "tb", tmp_path / "board"
+    assert rundir.checkpoint_generation(run_dir / rundir.CHECKPOINT) == 1
+    resume = ["study", "--resume", str(run_dir), "--set", "run.stop_after=null"]
+    assert _command([*resume, "--tensorboard", str(elsewhere)]) == 0
+    hist = rundir.load_results(run_dir).history
+    tags = {f"{k}/spann/NNType3" for k in ("f1", "f2", "hypervolume", "delta", "eta")}
+    for log_dir, steps in ((run_dir / logs.TENSORBOARD_DIR, [1]), (elsewhere, [2])):
+        scalars = _scalars(log_dir)
+        assert tags <= set(scalars) and "seconds" in scalars
+        for tag, points in scalars.items():
+            assert [step for step, _ in points] == steps, (log_dir, tag)
+            if tag != "seconds":
+                want = _reference_metrics(hist, steps[0] - 1, 0, 0)[tag]
+                assert points[0][1] == pytest.approx(want, rel=1e-6), (tag, steps)
+
+
+def test_the_command_lines_tensorboard_is_refused_in_one_line_before_a_run(
+    tmp_path, monkeypatch, capsys
+):
+    """Without tensorboardX, and for a sweep: a usage error (exit 2), no run directory made."""
+    out = ["--out-dir", str(tmp_path), "--tensorboard"]
+    assert _command(["study", "configs/sweep_large.yaml", *out]) == 2
+    assert "--tensorboard: not for a sweep" in capsys.readouterr().err
+    monkeypatch.setitem(sys.modules, "tensorboardX", None)
+    assert _command(["study", "quick", "--set", "physics.impl=c", *out]) == 2
+    err = capsys.readouterr().err
+    assert "--tensorboard: TensorBoard event files need tensorboardX" in err
+    assert "pip install" in err and len(err.strip().splitlines()) == 1
+    assert not any(tmp_path.iterdir())
