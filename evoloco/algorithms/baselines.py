@@ -292,6 +292,26 @@ def _check(rates: dict[str, float | None], indices: dict[str, float], scales: di
             raise ValueError(f"{name} must be finite and > 0, got {value}")
 
 
+def _params(params: type, options: _Baseline) -> Nsga2Params | Gde3Params:
+    """The runtime params record `params` of `options`: its fields' values as float32 scalars."""
+    return params(**{name: real(getattr(options, name)) for name in params._fields})
+
+
+def _ranked(
+    plan: _Plan,
+    propose: Callable[..., Offspring],
+    pool_valid: Callable[[jax.Array, jax.Array], jax.Array],
+) -> Algorithm:
+    """The Algorithm of a baseline: `propose`'s N new genomes, then the best N of the pool
+    (`pool_valid`'s rows of parents and offspring) by rank and crowding (`_ranked_accept`)."""
+    return Algorithm(
+        init=functools.partial(_init, plan),
+        propose=functools.partial(propose, plan),
+        accept=functools.partial(_ranked_accept, plan, pool_valid),
+        params=plan.params,
+    )
+
+
 def nsga2(pop_size: int, options: Nsga2Options | None = None) -> Algorithm:
     """NSGA-II (Deb et al. 2002): binary tournaments by the crowded comparison, SBX and
     polynomial mutation on the real variables, uniform crossover and bit-flip mutation on the
@@ -307,21 +327,8 @@ def nsga2(pop_size: int, options: Nsga2Options | None = None) -> Algorithm:
         {"crossover_eta": o.crossover_eta, "mutation_eta": o.mutation_eta},
         {"mutation_span": o.mutation_span},
     )
-    params = Nsga2Params(
-        crossover_rate=real(o.crossover_rate),
-        crossover_eta=real(o.crossover_eta),
-        mutation_rate=real(o.mutation_rate),
-        mutation_eta=real(o.mutation_eta),
-        mutation_span=real(o.mutation_span),
-        bitflip_rate=real(o.bitflip_rate),
-    )
-    plan = _Plan(pop_size, lower, upper, params)
-    return Algorithm(
-        init=functools.partial(_init, plan),
-        propose=functools.partial(_nsga2_propose, plan),
-        accept=functools.partial(_ranked_accept, plan, _everyone),
-        params=params,
-    )
+    plan = _Plan(pop_size, lower, upper, _params(Nsga2Params, o))
+    return _ranked(plan, _nsga2_propose, _everyone)
 
 
 def gde3(pop_size: int, options: Gde3Options | None = None) -> Algorithm:
@@ -338,15 +345,5 @@ def gde3(pop_size: int, options: Gde3Options | None = None) -> Algorithm:
         {},
         {"scale_factor": o.scale_factor},
     )
-    params = Gde3Params(
-        crossover_rate=real(o.crossover_rate),
-        scale_factor=real(o.scale_factor),
-        bitflip_rate=real(o.bitflip_rate),
-    )
-    plan = _Plan(pop_size, lower, upper, params)
-    return Algorithm(
-        init=functools.partial(_init, plan),
-        propose=functools.partial(_gde3_propose, plan),
-        accept=functools.partial(_ranked_accept, plan, _one_to_one),
-        params=params,
-    )
+    plan = _Plan(pop_size, lower, upper, _params(Gde3Params, o))
+    return _ranked(plan, _gde3_propose, _one_to_one)
