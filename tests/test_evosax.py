@@ -3,9 +3,7 @@ against evosax driven by hand with the same keys: on a vector problem, and insid
 quadruped."""
 
 import dataclasses
-import functools
 
-import chex
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -19,6 +17,7 @@ from evosax.algorithms import CMA_ES, PGPE, DifferentialEvolution, Open_ES  # no
 from evoloco import algorithms, genome, rollout, study, tables  # noqa: E402
 from evoloco.algorithms.evosax_strategies import STRATEGIES  # noqa: E402
 from evoloco.config import ConfigError, load_config  # noqa: E402
+from tests.algorithm_problems import runs_through_one_program  # noqa: E402
 
 N, D, G = 8, 6, 4
 INIT_KEY = jax.random.key(12)  # the strategies' init key
@@ -183,18 +182,11 @@ def test_two_values_of_a_numeric_option_run_through_one_program(name, option, fi
     population, objectives = start
     key = jax.random.key(4)
 
-    def evolve(params, alg=algs[0]):
+    def evolve(alg, params=None):
         state = alg.init(population, objectives, INIT_KEY, params)
         return algorithms.run(alg, state, key, sphere_objectives, G, params)
 
-    chex.clear_trace_counter()
-    shared = jax.jit(chex.assert_max_traces(evolve, n=1))
-    runs = []
-    for alg in algs:
-        alone = jax.jit(functools.partial(evolve, None, alg))()
-        runs.append(shared(alg.params))
-        for a, b in zip(jax.tree.leaves(runs[-1]), jax.tree.leaves(alone), strict=True):
-            assert np.asarray(a).tobytes() == np.asarray(b).tobytes()
+    runs = runs_through_one_program(algs, evolve)
     assert not np.array_equal(runs[0][0].objectives, runs[1][0].objectives)
 
 
