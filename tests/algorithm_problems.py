@@ -1,6 +1,7 @@
-"""What the algorithm tests share (tests/test_algorithms*.py, tests/test_evosax.py): ZDT1 and a
-cheap network problem, compiled generations of them, brute-force references of the selection, and
-the check that an algorithm's numeric options are runtime params."""
+"""What the algorithm tests share (tests/test_algorithms*.py, test_evosax.py, test_baselines.py):
+`brief_jit`, ZDT1 and a cheap network problem, compiled generations of them, brute-force
+references of the selection, and the check that an algorithm's numeric options are runtime
+params."""
 
 import collections
 import functools
@@ -11,10 +12,18 @@ import jax.numpy as jnp
 import numpy as np
 
 from evoloco import algorithms as al
-from evoloco import genome
+from evoloco import genome, programs
 from evoloco.genome import Genome
 
 KEY = jax.random.key(0)  # the init key (the DE family draws nothing at init)
+
+
+def brief_jit(fn, **jit_options):
+    """jax.jit(fn) compiled at XLA's backend level of a CPU run's algorithm programs
+    (evoloco.programs.BRIEF_LEVEL: on the C physics a run compiles every program so): about half
+    the compile time of the default level, the same program. For the tests' own programs of the
+    algorithms, whose results they check against references, not against another level's bits."""
+    return jax.jit(fn, compiler_options={programs.LEVEL: programs.BRIEF_LEVEL}, **jit_options)
 
 
 def stack(trees):
@@ -89,7 +98,7 @@ def stepper(name: str, kind: str, **options):
         TRACES[name, kind] += 1
         return al.generation(algorithm, state, key, evaluate)
 
-    return jax.jit(one_step)
+    return brief_jit(one_step)
 
 
 # ---------------------------------------------------------------- brute-force references

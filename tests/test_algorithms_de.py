@@ -13,6 +13,7 @@ from tests.algorithm_problems import (
     CHEAP,
     CHEAP_POP,
     KEY,
+    brief_jit,
     cheap_state,
     make,
     make_cheap,
@@ -128,7 +129,7 @@ def test_selection_of_each_algorithm(name):
     algorithm = make(name)
     states = [cheap_state(name, "conflict", seed=s) for s in (0, 1)]
     keys = jax.random.split(jax.random.key(5), 2)
-    batched = jax.jit(jax.vmap(lambda s, k: al.generation(algorithm, s, k, evaluate)))
+    batched = brief_jit(jax.vmap(lambda s, k: al.generation(algorithm, s, k, evaluate)))
     mid, _ = batched(stack(states), keys)
     out, info = batched(mid, keys)
     single = stepper(name, "conflict")

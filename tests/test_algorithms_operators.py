@@ -16,6 +16,7 @@ from evoloco.genome import Genome
 from tests.algorithm_problems import (
     CHEAP_POP,
     KEY,
+    brief_jit,
     cheap_population,
     make,
     make_cheap,
@@ -41,14 +42,14 @@ def operator_population(omega_values, rho_values, delta_values, eta_values):
     return pop, jnp.arange(n) < 3
 
 
-children = jax.jit(
+children = brief_jit(
     lambda key, pop, survivors, variation: al.children(key, pop, survivors, variation)[0],
     static_argnums=3,
 )
 
 
 def test_three_distinct_parents_uniform():
-    a, b, c = jax.jit(al.parent_triples, static_argnums=1)(jax.random.key(0), 60000, 5)
+    a, b, c = brief_jit(al.parent_triples, static_argnums=1)(jax.random.key(0), 60000, 5)
     triples = np.stack([a, b, c], axis=1)
     assert np.all((triples >= 0) & (triples < 5))
     assert np.all((a != b) & (a != c) & (b != c))
@@ -168,7 +169,7 @@ def self_adapted_children():
     def every_rule(key, pop, survivors):
         return {r: al.children(key, pop, survivors, al.Variation(repair=r))[0] for r in al.REPAIRS}
 
-    return jax.device_get(jax.jit(every_rule)(jax.random.key(5), pop, survivors))
+    return jax.device_get(brief_jit(every_rule)(jax.random.key(5), pop, survivors))
 
 
 @pytest.mark.parametrize("repair", al.REPAIRS)

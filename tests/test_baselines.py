@@ -31,11 +31,12 @@ from evoloco import algorithms as al
 from evoloco import config as cfg
 from evoloco import genome, pareto, report, runner, study
 from evoloco.genome import Genome
+from tests.algorithm_problems import brief_jit
 
 BASELINES = ("nsga2", "gde3")
-ranks = jax.jit(pareto.ranks)
-ranks_enough = jax.jit(pareto.ranks, static_argnums=2)
-crowding = jax.jit(pareto.crowding_distance)
+ranks = brief_jit(pareto.ranks)
+ranks_enough = brief_jit(pareto.ranks, static_argnums=2)
+crowding = brief_jit(pareto.crowding_distance)
 
 
 def pymoo_fronts(obj: np.ndarray) -> list[np.ndarray]:
@@ -96,7 +97,7 @@ def ref_crowded_best(obj: np.ndarray, count: int, valid: np.ndarray) -> np.ndarr
 
 def test_crowded_best_matches_reference():
     rng = np.random.default_rng(5)
-    best = jax.jit(al.crowded_best, static_argnums=1)
+    best = brief_jit(al.crowded_best, static_argnums=1)
     for integer_last in (False, True):
         for _ in range(6):
             obj = random_objectives(rng, 40, 2, integer_last)
@@ -116,7 +117,7 @@ DRAWS = 20000
 
 def test_sbx_matches_pymoo_bounded_and_the_plain_formula_unbounded():
     x1, x2 = jnp.full((DRAWS, 1), 0.2), jnp.full((DRAWS, 1), 0.6)
-    c1, c2 = jax.jit(al.sbx, static_argnums=(3, 4, 5, 6))(
+    c1, c2 = brief_jit(al.sbx, static_argnums=(3, 4, 5, 6))(
         jax.random.key(0), x1, x2, 1.0, 15.0, 0.0, 1.0
     )
     c1, c2 = np.asarray(c1[:, 0]), np.asarray(c2[:, 0])
@@ -246,7 +247,7 @@ class Compiled(NamedTuple):
 def compiled(name: str, **options) -> Compiled:
     entry = al.lookup(name)
     alg = entry.make(POP, entry.options(**options))
-    return Compiled(alg, jax.jit(alg.init), jax.jit(alg.propose), jax.jit(alg.accept))
+    return Compiled(alg, brief_jit(alg.init), brief_jit(alg.propose), brief_jit(alg.accept))
 
 
 def first_state(name: str, seed: int = 0, **options):
@@ -322,7 +323,7 @@ def test_vmapped_lanes_equal_single_runs(name):
     alg = compiled(name).algorithm
     states = [first_state(name, seed=s) for s in (0, 1)]
     keys = jax.random.split(jax.random.key(6), 2)
-    batched = jax.jit(jax.vmap(lambda s, k: al.generation(alg, s, k, cheap)))
+    batched = brief_jit(jax.vmap(lambda s, k: al.generation(alg, s, k, cheap)))
     both, _ = batched(jax.tree.map(lambda *x: jnp.stack(x), *states), keys)
     for i in range(2):
         alone, _ = one_generation(name, states[i], keys[i])

@@ -17,7 +17,7 @@ from evosax.algorithms import CMA_ES, PGPE, DifferentialEvolution, Open_ES  # no
 from evoloco import algorithms, genome, rollout, study, tables  # noqa: E402
 from evoloco.algorithms.evosax_strategies import STRATEGIES  # noqa: E402
 from evoloco.config import ConfigError, load_config  # noqa: E402
-from tests.algorithm_problems import runs_through_one_program  # noqa: E402
+from tests.algorithm_problems import brief_jit, runs_through_one_program  # noqa: E402
 
 N, D, G = 8, 6, 4
 INIT_KEY = jax.random.key(12)  # the strategies' init key
@@ -44,7 +44,7 @@ def run_adapter(name, options, start, key):
     entry = algorithms.lookup(f"evosax.{name}")
     alg = entry.make(N, entry.options(**options))
     state = alg.init(population, objectives, INIT_KEY)
-    return jax.jit(lambda s, k: algorithms.run(alg, s, k, sphere_objectives, G))(state, key)
+    return brief_jit(lambda s, k: algorithms.run(alg, s, k, sphere_objectives, G))(state, key)
 
 
 @jax.numpy_dtype_promotion("standard")  # evosax promotes implicitly
