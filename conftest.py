@@ -57,12 +57,13 @@ SLOW = (
 # own order, by the number of tests alone, started files of few long tests (the golden resume's
 # study) last, and one worker worked on while the other idled.
 LONGEST = (
+    "tests/test_golden.py",
     "tests/test_evosax.py",
     "tests/test_algorithms_de.py",
     "tests/test_baselines.py",
-    "tests/test_algorithms_operators.py",
-    "tests/test_golden.py",
     "tests/test_rollout.py",
+    "tests/test_algorithms_operators.py",
+    "tests/test_logs.py",
     "tests/test_mujoco_c.py",
     "tests/test_pareto.py",
 )
