@@ -1,7 +1,9 @@
 """Suite-wide collection rules (tests/ and notebooks/): the notebooks and the tests of SLOW belong
 to the slow tier (beside the files marked slow as a whole: the CLI and fault subprocesses, Warp,
-sharding), and tests marked multihost are deselected unless the -m expression names them
-(`pytest -m multihost tests/test_sharding.py`)."""
+sharding), the files of LONGEST run first, and tests marked multihost are deselected unless the
+-m expression names them (`pytest -m multihost tests/test_sharding.py`)."""
+
+import collections
 
 import pytest
 
@@ -9,19 +11,19 @@ import pytest
 # (benchmarks/results/test_tiers_cpu.json has every test's time). Node ids, or their beginnings.
 SLOW = (
     "tests/test_algorithms.py::test_zdt1_hypervolume_close_to_nsga2",
-    "tests/test_algorithms.py::test_selection_of_each_algorithm",
-    "tests/test_algorithms.py::test_selection_matches_brute_force",
-    "tests/test_algorithms.py::test_spann_keeps_a_16_point_front_at_population_30",
-    "tests/test_algorithms.py::test_spann_thins_a_front_that_fills_the_population",
+    "tests/test_algorithms_de.py::test_selection_of_each_algorithm",
+    "tests/test_algorithms_de.py::test_selection_matches_brute_force",
+    "tests/test_algorithms_de.py::test_spann_keeps_a_16_point_front_at_population_30",
+    "tests/test_algorithms_de.py::test_spann_thins_a_front_that_fills_the_population",
     "tests/test_algorithms.py::test_zdt1_bounds_rates_and_thinning",
     "tests/test_algorithms.py::test_two_values_of_a_numeric_option_run_through_one_program",
     "tests/test_algorithms.py::test_params_vmap_like_seeds",
     "tests/test_algorithms.py::test_the_package_example_runs_and_asks_and_tells_like_generation",
-    "tests/test_algorithms.py::test_pde_child_enters_only_if_it_dominates_its_main_parent",
-    "tests/test_algorithms.py::test_clip_absorbs_rates_at_zero",
-    "tests/test_algorithms.py::test_sde_ignores_second_objective",
-    "tests/test_algorithms.py::test_default_rule_brings_rates_back_from_zero",
-    "tests/test_algorithms.py::test_no_recompile_for_same_shapes",
+    "tests/test_algorithms_de.py::test_pde_child_enters_only_if_it_dominates_its_main_parent",
+    "tests/test_algorithms_operators.py::test_clip_absorbs_rates_at_zero",
+    "tests/test_algorithms_de.py::test_sde_ignores_second_objective",
+    "tests/test_algorithms_operators.py::test_default_rule_brings_rates_back_from_zero",
+    "tests/test_algorithms_de.py::test_no_recompile_for_same_shapes",
     "tests/test_imports.py::test_an_absent_optional_warp_says_nothing_unless_asked",
     "tests/test_physics.py::test_model_names_and_order",
     "tests/test_runner.py::test_cpu_compile_level_follows_the_work",
@@ -49,12 +51,38 @@ SLOW = (
     "tests/test_tables.py::test_tiny_thesis_small_report_has_every_table",
 )
 
+# The fast tier's longest files, longest first (benchmarks/results/test_tiers_fast_cpu.json), run
+# before the others, which follow by their number of tests, most first. xdist hands whole files to
+# its workers in the order collected (`--dist loadfile --no-loadscope-reorder`, pyproject): its
+# own order, by the number of tests alone, started files of few long tests (the golden resume's
+# study) last, and one worker worked on while the other idled.
+LONGEST = (
+    "tests/test_sweep_program.py",
+    "tests/test_golden.py",
+    "tests/test_evosax.py",
+    "tests/test_algorithms_de.py",
+    "tests/test_baselines.py",
+    "tests/test_rollout.py",
+    "tests/test_algorithms_operators.py",
+    "tests/test_logs.py",
+    "tests/test_mujoco_c.py",
+    "tests/test_pareto.py",
+)
+
 
 @pytest.hookimpl(tryfirst=True)
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     for item in items:
         if item.path.suffix == ".ipynb" or item.nodeid.startswith(SLOW):
             item.add_marker(pytest.mark.slow)
+    tests = collections.Counter(item.nodeid.partition("::")[0] for item in items)
+    first = {name: rank for rank, name in enumerate(LONGEST)}
+
+    def order(item: pytest.Item) -> tuple[int, int]:  # stable: a file's tests stay together
+        file = item.nodeid.partition("::")[0]
+        return first.get(file, len(LONGEST)), -tests[file]
+
+    items.sort(key=order)
     if "multihost" in (config.option.markexpr or ""):
         return
     kept = [item for item in items if item.get_closest_marker("multihost") is None]
