@@ -10,6 +10,7 @@ import pytest
 # Tests that build and run studies or compile MJX-JAX's step: tens of seconds each on 2 cores
 # (benchmarks/results/test_tiers_cpu.json has every test's time). Node ids, or their beginnings.
 SLOW = (
+    "tests/test_sweep_program.py::test_a_sweep_",  # whole sweeps through the runner, twice
     "tests/test_algorithms.py::test_zdt1_hypervolume_close_to_nsga2",
     "tests/test_algorithms_de.py::test_selection_of_each_algorithm",
     "tests/test_algorithms_de.py::test_selection_matches_brute_force",

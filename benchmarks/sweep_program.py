@@ -71,6 +71,17 @@ def sweep(parent: Path, base: list[str], axis: str, values: list) -> list[runner
     return [runner.Point(c, parent / label) for label, c in points]
 
 
+def run_sweep(points: list[runner.Point]) -> tuple[list, float, dict]:
+    """The sweep's programs (runner.sweep_groups), its wall seconds, and what its log counts."""
+    groups = runner.sweep_groups(points)
+    with Lines() as log:
+        t0 = time.perf_counter()
+        for group in groups:
+            runner.run_group(group)
+        wall = time.perf_counter() - t0
+    return groups, wall, counts(log.lines)
+
+
 def rate_sweep(work: Path) -> dict:
     base = ["study.algorithms=[pde]"]
     one = cfg.load_config("quick", base + RUN + [f"algorithms.pde.crossover_rate={RATES[0]}"])
@@ -82,13 +93,7 @@ def rate_sweep(work: Path) -> dict:
     evolve_s = alone_s - alone["compile_s"]
     runner.forget_programs()  # the sweep compiles its own program, as a fresh process would
     points = sweep(work / "rates", base, "algorithms.pde.crossover_rate", RATES)
-    groups = runner.sweep_groups(points)
-    with Lines() as log:
-        t0 = time.perf_counter()
-        for group in groups:
-            runner.run_group(group)
-        sweep_s = time.perf_counter() - t0
-    together = counts(log.lines)
+    groups, sweep_s, together = run_sweep(points)
     bound = 1.3 * (len(RATES) * evolve_s + alone["compile_s"])
     return {
         "points": len(RATES),
@@ -105,13 +110,7 @@ def population_sweep(work: Path) -> dict:
     base = ["evolution.generations=12"]  # run.chunk 5: chunks 5, 5 and 2
     runner.forget_programs()
     points = sweep(work / "populations", base, "evolution.population", POPULATIONS)
-    groups = runner.sweep_groups(points)
-    with Lines() as log:
-        t0 = time.perf_counter()
-        for group in groups:
-            runner.run_group(group)
-        wall = time.perf_counter() - t0
-    found = counts(log.lines)
+    groups, wall, found = run_sweep(points)
     return {
         "sizes": POPULATIONS,
         "chunks": [5, 5, 2],

@@ -58,9 +58,14 @@ launch() {  # LOG WORKTREE ARGS: evoloco ARGS in the worktree, niced, in the bac
   shift 2
   (
     cd "$wt"
-    # the worktree's evoloco, not the one installed in the environment
-    exec env PYTHONPATH="$wt" PYTHONUNBUFFERED=1 nice -n 19 "$python" -m evoloco.cli "$@" \
-      --no-progress
+    # The worktree's evoloco, not the one installed in the environment. In a session of its own
+    # (setsid: the same pid, this subshell leads no process group), whose scheduling group gets
+    # nice 19 too: with sched_autogroup (Linux's default) a nice value counts only inside its
+    # session's group, so a run niced in a group of its own would still take one core of two
+    # from other sessions' work (2026-12-21: 94% of a core beside a test suite).
+    exec setsid env PYTHONPATH="$wt" PYTHONUNBUFFERED=1 bash -c \
+      'echo 19 >/proc/self/autogroup 2>/dev/null; exec nice -n 19 "$0" -m evoloco.cli "$@"' \
+      "$python" "$@" --no-progress
   ) >>"$log" 2>&1 </dev/null &
   pid=$!
   printf '%s %s %s\n' "$(date -u +%s)" "$(generation)" "$(basename "$wt")" >"$state/piece"

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from evoloco import config as cfg
-from evoloco import rundir, runner, study
+from evoloco import programs, rundir, runner, study
 
 GENERATIONS = 3
 TINY = [
@@ -25,6 +25,21 @@ POINTS = (
     ["algorithms.spann.min_survivors=3", "algorithms.pde.crossover_rate=0.2"],
     ["algorithms.spann.min_survivors=5", "algorithms.pde.crossover_rate=0.9"],
 )
+
+
+# the level a run on the C physics compiles its programs at (programs.cpu_options): compiles in
+# half the time of XLA's default; every comparison below is between programs of this one level
+BRIEF = {programs.LEVEL: programs.BRIEF_LEVEL}
+
+
+def init(s, *params):
+    """s.init(*params), compiled at BRIEF."""
+    return s.init.lower(*params).compile(BRIEF)(*params)
+
+
+def advance(s, state, n, *rest):
+    """s.advance(state, n, *rest), compiled at BRIEF."""
+    return s.advance.lower(state, n, *rest).compile(BRIEF)(state, *rest)
 
 
 def leaves_equal(a, b) -> bool:
@@ -46,7 +61,7 @@ def points():
     alone = []
     for config in configs:  # today's program: params compiled in as constants
         s = study.make_study(config)
-        state, h = s.advance(s.init(), GENERATIONS)
+        state, h = advance(s, init(s), GENERATIONS)
         alone.append((jax.device_get(state), history(h)))
     return configs, alone
 
@@ -73,7 +88,7 @@ def test_points_side_by_side_are_each_the_point_alone(points):
     configs, alone = points
     s = study.make_study(configs[0], points=len(configs))
     params = s.params_of(configs)
-    state, h = s.advance(s.init(params), GENERATIONS, params)
+    state, h = advance(s, init(s, params), GENERATIONS, params)
     state, h = jax.device_get(state), history(h)
     assert h["best_distance"].shape == (GENERATIONS, 2, len(configs), 2, 2)
     for p, (want_state, want_history) in enumerate(alone):
@@ -103,9 +118,9 @@ def test_a_masked_chunk_is_the_shorter_chunk(points):
     configs, alone = points
     s = study.make_study(configs[1])
     params = s.params_of(configs[1:])
-    lowered = s.advance.lower(s.init(params), GENERATIONS + 2, params, np.int32(0))
-    program = lowered.compile()  # one program: n generations, any number of them active
-    start = s.init(params)
+    lowered = s.advance.lower(init(s, params), GENERATIONS + 2, params, np.int32(0))
+    program = lowered.compile(BRIEF)  # one program: n generations, any number of them active
+    start = init(s, params)
     state, h = program(start, params, np.int32(GENERATIONS))
     want_state, want_history = alone[1]
     assert leaves_equal(jax.device_get(state), want_state)
