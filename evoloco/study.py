@@ -9,6 +9,10 @@ generations. The initial population and the per-generation keys depend only on t
 experiments with the same seed start from the same genomes and results pair up across
 algorithms and architectures, as in the thesis. Keys are derived from (seed, generation), so any
 chunking or a resume gives identical results.
+
+The algorithms' numeric hyperparameters are arguments of the programs (`Study.params_of`), so
+sweep points that differ only in them run side by side as one more experiment axis
+(`make_study(..., points=P)`, `point_state`, `join_points`, `point_history`; issue 37).
 """
 
 import dataclasses
