@@ -165,11 +165,13 @@ def make_algorithms(config) -> tuple[algorithms.Algorithm, ...]:
     return tuple(made)
 
 
-def runtime_options(config) -> dict[str, tuple[str, ...]]:
+def runtime_options(config, made: Sequence[algorithms.Algorithm] | None = None):
     """{algorithm: the options its runtime params record holds}: those a sweep may vary within
-    one compiled program (an option of the same name as a field of the algorithm's params)."""
-    out = {}
-    for name, alg in zip(config.study.algorithms, make_algorithms(config), strict=True):
+    one compiled program (an option of the same name as a field of the algorithm's params).
+    `made`: the config's algorithms where they are made already (make_algorithms)."""
+    made = make_algorithms(config) if made is None else made
+    out: dict[str, tuple[str, ...]] = {}
+    for name, alg in zip(config.study.algorithms, made, strict=True):
         fields = {f.name for f in dataclasses.fields(algorithms.lookup(name).options)}
         out[name] = tuple(f for f in getattr(alg.params, "_fields", ()) if f in fields)
     return out
@@ -181,7 +183,8 @@ def shape_key(config) -> str:
     and shapes of their params. Studies of one key run through the same programs."""
     data = config.model_dump(mode="json") if hasattr(config, "model_dump") else _plain(config)
     run = {k: v for k, v in data.get("run", {}).items() if k not in ("name", "out_dir")}
-    runtime = runtime_options(config)
+    made = make_algorithms(config)
+    runtime = runtime_options(config, made)
     given = {}  # every option, defaults included, but the runtime ones
     for name in config.study.algorithms:
         options = algorithms.lookup(name).options(**dict(config.algorithms.get(name, {}) or {}))
@@ -190,7 +193,7 @@ def shape_key(config) -> str:
     params = [
         [(str(np.shape(x)), str(np.asarray(x).dtype)) for x in jax.tree.leaves(a.params)]
         + [str(jax.tree.structure(a.params))]
-        for a in make_algorithms(config)
+        for a in made
     ]
     key = {**data, "run": run, "algorithms": given, "params": params}
     text = json.dumps(key, sort_keys=True, default=str)
@@ -292,7 +295,8 @@ def make_study(
         if len(configs) != num_p:
             raise ValueError(f"{len(configs)} configs for a study of {num_p} points")
         made = [make_algorithms(c) for c in configs]
-        if any(shape_key(c) != shape_key(config) for c in configs):
+        own = shape_key(config)
+        if any(shape_key(c) != own for c in configs):
             raise ValueError("sweep points of other shapes cannot share a study (shape_key)")
         return tuple(
             jax.tree.map(
