@@ -107,7 +107,10 @@ case "${1:-}" in
     [ -f "$run/config.yaml" ] || die "no run in $run: start one with 'start'"
     running && die "the run is going already (pid $(cat "$run/run.pid"))"
     wt=$(worktree)
-    launch "$run/run.log" "$wt" study --resume ../../benchmarks/results/thesis_c >"$run/run.pid"
+    # through $(...), not a redirect of the call: bash keeps a redirected caller's stdout open in
+    # a saved descriptor, which the load watcher would inherit and hold to the run's end
+    pid=$(launch "$run/run.log" "$wt" study --resume ../../benchmarks/results/thesis_c)
+    echo "$pid" >"$run/run.pid"
     echo "thesis_cpu: resumed from generation $(generation) (pid $(cat "$run/run.pid"), log $run/run.log)"
     ;;
   stop)
