@@ -151,7 +151,13 @@ if pieces:
     print(f"last piece: {b - a} generations in {wall} s, {per} s a generation at mean load {load}")
     total = sum(int(re.search(r"(\d+) s wall", p)[1]) for p in pieces)
     print(f"{len(pieces)} pieces, {total / 3600:.2f} h of wall time in all")
-# the run itself timed at idle (thesis_speed --watch), else the design timed in a process of its own
+# the run's own recent pace (the median of its last 10 generations, whatever else ran), then the
+# run timed at idle (thesis_speed --watch), else the design timed in a process of its own
+times = [b["seconds"] - a["seconds"] for a, b in zip(metrics, metrics[1:])][-10:]
+if times:
+    pace = sorted(times)[len(times) // 2]
+    print(f"left: {(1000 - reached) * pace / 3600:.1f} h at the recent pace ({pace:.1f} s a "
+          f"generation, the median of the last {len(times)})")
 speeds = [run.parent / f"thesis_speed_c_cpu{s}.json" for s in ("_watch", "")]
 speed = next((s for s in speeds if s.exists()), speeds[-1])
 if speed.exists():

@@ -15,6 +15,13 @@ metrics.jsonl each, at run.chunk 1) and the CPU time its process used meanwhile 
 
   python -m benchmarks.thesis_speed --watch benchmarks/results/thesis_c --generations 2 \
       --out benchmarks/results/thesis_speed_c_cpu.json
+
+With --from CHECKPOINT[,CHECKPOINT...] it times generations from each checkpoint of a run (the
+config.yaml of --run, benchmarks/results/thesis_c by default), to see whether a generation's cost
+changes as the population evolves; the checkpoints of earlier pieces come from git:
+
+  git show de662ec:benchmarks/results/thesis_c/checkpoint.npz >/tmp/g35.npz
+  python -m benchmarks.thesis_speed --from /tmp/g10.npz,/tmp/g60.npz --generations 1
 """
 
 from __future__ import annotations
@@ -31,7 +38,7 @@ import numpy as np
 import yaml
 
 from benchmarks.throughput import emit, header
-from evoloco import study
+from evoloco import rundir, study
 from evoloco.config import load_config
 
 
@@ -51,15 +58,29 @@ def timed(fn):
     return out, wall, cpu, load0, os.getloadavg()[0]
 
 
-def measure(overrides: list[str], generations: int, max_batch: int | None) -> dict:
-    config = load_config("thesis", overrides)
-    s = study.make_study(config, max_batch=max_batch)
-    state, wall, cpu, load0, load1 = timed(s.init)
-    row = {
-        "max_batch": max_batch,
-        "generation_0": {"wall_s": wall, "cpu_s": cpu, "cores": cpu / wall, "load": [load0, load1]},
-        "generations": [],
-    }
+def measure(
+    overrides: list[str],
+    generations: int,
+    max_batch: int | None,
+    checkpoint: Path | None = None,
+    run_dir: Path | None = None,
+) -> dict:
+    """Generation 0 (init) and `generations` more, timed; from `checkpoint`'s state instead of
+    init where one is named (its run's config.yaml in run_dir, `overrides` unused)."""
+    if checkpoint is None:
+        config = load_config("thesis", overrides)
+        s = study.make_study(config, max_batch=max_batch)
+        state, wall, cpu, load0, load1 = timed(s.init)
+        row = {"max_batch": max_batch}
+        row["generation_0"] = {"wall_s": wall, "cpu_s": cpu, "cores": cpu / wall}
+        row["generation_0"]["load"] = [load0, load1]
+    else:
+        config = rundir.load_run_config(run_dir)
+        s = study.make_study(config, max_batch=max_batch or config.run.max_batch)
+        state, _ = rundir.load_checkpoint(checkpoint, jax.eval_shape(s.init), config)
+        start = int(jax.device_get(state.generation).max())
+        row = {"max_batch": max_batch or config.run.max_batch, "from_generation": start}
+    row["generations"] = []
     for g in range(generations):
         (state, _), wall, cpu, load0, load1 = timed(lambda state=state: s.advance(state, 1))
         entry = {"generation": g + 1, "wall_s": wall, "cpu_s": cpu, "cores": cpu / wall}
@@ -127,11 +148,21 @@ def main(argv=None):
     )
     parser.add_argument("--set", action="append", default=[], help="config override KEY=VALUE")
     parser.add_argument("--watch", type=Path, default=None, help="a run directory in progress")
+    parser.add_argument("--from", dest="checkpoints", default=None, help="checkpoints, commas")
+    parser.add_argument("--run", type=Path, default=Path("benchmarks/results/thesis_c"))
     parser.add_argument("--out", default=None)
     args = parser.parse_args(argv)
     if args.watch is not None:
         result = {**header("thesis_speed"), "watched": args.watch.name, "cpus": os.cpu_count()}
         result["rows"] = [watch(args.watch, args.generations)]
+        emit(result, args.out)
+        return result
+    if args.checkpoints is not None:
+        result = {**header("thesis_speed"), "run": args.run.name, "cpus": os.cpu_count()}
+        result["rows"] = [
+            {"checkpoint": path, **measure([], args.generations, None, Path(path), args.run)}
+            for path in args.checkpoints.split(",")
+        ]
         emit(result, args.out)
         return result
     overrides = ["physics.impl=c", *args.set]
