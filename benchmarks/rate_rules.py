@@ -35,7 +35,8 @@ from pymoo.problems import get_problem
 
 from benchmarks.loop import study_config
 from benchmarks.throughput import emit, header
-from evoloco import algorithms, creature, physics, rundir, stats, study, tables
+from evoloco import algorithms, creature, physics, rundir, stats, study
+from evoloco.findings import metrics, statistics
 
 REF = np.array([1.1, 1.1])
 ZDT_POP, ZDT_GENERATIONS, ZDT_DIM = 100, 199, 30
@@ -55,15 +56,15 @@ def rule_algorithms(rules):
 
 
 def mean_sd(x):
-    x = np.asarray(x, np.float64)
-    return float(x.mean()), float(x.std(ddof=1))
+    """[mean, sample sd] of the non-NaN values (findings.statistics.summary)."""
+    return list(statistics.summary(x)[1:])
 
 
 def alive(history) -> np.ndarray:
     """bool (..., ) per experiment: neither rate ever collapsed."""
     gens = history["generation"]
-    return (tables.collapse_generation(history["low_delta"], gens) == 0) & (
-        tables.collapse_generation(history["low_eta"], gens) == 0
+    return (metrics.collapse_generation(history["low_delta"], gens) == 0) & (
+        metrics.collapse_generation(history["low_eta"], gens) == 0
     )
 
 
@@ -88,7 +89,7 @@ def quadruped(args, rules):
         seconds = time.perf_counter() - t0
         best_genomes, _ = study.best_genomes(state)
     best_f1 = hist["best_distance"][-1, :, 0]  # (rules, seeds)
-    _, front_size, _ = tables.front_metrics(hist["front_distance"][-1], hist["front_hidden"][-1])
+    _, front_size, _ = metrics.front_metrics(hist["front_distance"][-1], hist["front_hidden"][-1])
     front_size = front_size[:, 0]
     gens = hist["generation"]
     live = alive(hist)[:, 0]
@@ -96,7 +97,7 @@ def quadruped(args, rules):
     rows = []
     for r, rule in enumerate(rules):
         collapse = {
-            rate: tables.collapse_generation(hist[f"low_{rate}"], gens)[r, 0].tolist()
+            rate: metrics.collapse_generation(hist[f"low_{rate}"], gens)[r, 0].tolist()
             for rate in ("delta", "eta")
         }
         best_rates = {

@@ -45,8 +45,10 @@ from evoloco import pareto, rundir, stats, study, tables
 from evoloco import replay as replay_mod
 from evoloco.config import Config
 from evoloco.creature import FOOT_NAMES, JOINT_NAMES, limb_name
+from evoloco.findings import metrics as findings_metrics
 from evoloco.findings import page as findings_page
 from evoloco.findings import runs as findings_runs
+from evoloco.findings import statistics as findings_statistics
 from evoloco.rundir import RunResults, load_results, log
 
 REPLAYED = replay_mod.FILE
@@ -73,13 +75,6 @@ def figure_pixels(name: str, num_algorithms: int) -> tuple[int, int]:
 
 
 # ----------------------------------------------------------------------------- tables
-
-
-def _mean_sd(x: np.ndarray) -> tuple[float, float]:
-    x = np.asarray(x, np.float64)
-    mean = float(np.mean(x))
-    sd = float(np.std(x, ddof=1)) if x.size > 1 else float("nan")
-    return mean, sd
 
 
 def partial_note(res: RunResults) -> str:
@@ -118,7 +113,7 @@ def summary_markdown(res: RunResults, replayed: np.ndarray | None = None) -> str
     ]
     for a, alg in enumerate(res.algorithms):
         for t, arch in enumerate(res.architectures):
-            mean, sd = _mean_sd(final[a, t])
+            _, mean, sd = findings_statistics.summary(final[a, t])
             nfail = int(total_failed[a, t].sum()) if total_failed is not None else 0
             sd_text = f"{sd:.4f}" if math.isfinite(sd) else "-"
             row = (
@@ -184,15 +179,8 @@ def ttest_markdown(res: RunResults) -> str:
 
 def comparisons(res: RunResults) -> tuple[str, list[tables.Table]]:
     """comparisons.md's text and its tables (evoloco.tables), from the run's history."""
-    metrics = tables.run_metrics(
-        res.history,
-        res.algorithms,
-        res.architectures,
-        res.seeds,
-        res.config.evolution.population,
-        study.hypervolume_reference(res.config.evolution.num_hidden),
-    )
-    found = tables.comparison_tables(metrics)
+    run = findings_runs.from_results(res, rundir.load_versions(res.run_dir))
+    found = tables.comparison_tables(findings_metrics.run_metrics(run))
     e = res.config.evolution
     head = (
         partial_note(res)
@@ -202,7 +190,6 @@ def comparisons(res: RunResults) -> tuple[str, list[tables.Table]]:
         "others are evoloco's, after the related papers (Teo & Abbass).\n\n"
     )
     body = "\n".join(t.markdown() for t in found)
-    run = findings_runs.from_results(res, rundir.load_versions(res.run_dir))
     return head + body + "\n" + findings_page.comparisons_section(run), found
 
 

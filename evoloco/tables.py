@@ -1,23 +1,11 @@
 """The comparison tables of a study and the statements of the related papers, from its results.
 
-Inputs are plain arrays (a run directory's history, loaded by the report): no I/O here. Every
-test is the paired t-test of thesis equation 3.3 (`evoloco.stats`) over the seeds, which pair up
-across experiments; t > 0 (mean of X1 - X2 > 0, X2 lower) is bracketed; * and ** mark |t| above
+The input is a run's metrics (evoloco.findings.metrics.RunMetrics, from `metrics.run_metrics`:
+best f1, hidden units, front size, distinct H, evaluations, collapses, hypervolume, each (A, T,
+S)); no I/O here. Every test is the paired t-test of thesis equation 3.3 (`evoloco.stats`) over
+the seeds, which pair up across experiments; t > 0 (mean of X1 - X2 > 0, X2 lower) is
+bracketed; * and ** mark |t| above
 the two-tailed critical values at alpha 0.05 and 0.01 for df = N - 1.
-
-Per run (algorithm a, architecture t, seed s):
-  best f1          final best distance (m).
-  hidden units     f2 of the best-f1 controller of the final population (on the final front).
-  front size       genomes on the final non-dominated set (clones, equal in f1 and f2, each count).
-  distinct H       distinct hidden-unit counts on that set: controllers of different sizes that
-                   one run delivers at once. With two objectives these are also its distinct
-                   (f1, f2) points (two points of one front with equal f2 would dominate one
-                   another), so front size - distinct H counts the clones.
-  evaluations      children evaluated until the run's best f1 first reached 90% of its own final
-                   best f1, counting the initial population: N + sum over generations 1..g of
-                   (N - survivors). Survivors are not evaluated again, so an algorithm that keeps
-                   a larger elite pays less per generation. NaN for a run whose final best f1 is
-                   not positive.
 
 Tables (`comparison_tables`): architectures against NNType0 per algorithm (the chapter's own
 test, section 3.5.1); SPANN against each comparison algorithm per architecture on best f1; the
@@ -34,7 +22,7 @@ two-tailed p of scipy's t distribution at that df (NaN for the baseline row, whi
 
 import csv
 import io
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from typing import NamedTuple
 
 import numpy as np
@@ -42,10 +30,10 @@ import numpy as np
 from evoloco import stats
 from evoloco.findings import runs
 from evoloco.findings import statistics as st
+from evoloco.findings.metrics import RunMetrics
 from evoloco.findings.statistics import paired
 
 BASELINE_ARCH, MAIN_ALGORITHM = runs.BASE_ARCH, runs.MAIN
-COST_FRACTION = 0.9
 
 
 class Table(NamedTuple):
@@ -75,138 +63,6 @@ class Table(NamedTuple):
         writer.writerow(self.data_columns)
         writer.writerows(self.data)
         return out.getvalue()
-
-
-class RunMetrics(NamedTuple):
-    """Per-run metrics, each (A, T, S) float64, and the axes they run along."""
-
-    algorithms: tuple[str, ...]
-    architectures: tuple[str, ...]
-    seeds: tuple[int, ...]
-    best_f1: np.ndarray
-    best_hidden: np.ndarray
-    front_size: np.ndarray
-    distinct_hidden: np.ndarray
-    evaluations: np.ndarray
-    delta_collapse: np.ndarray | None = None  # `collapse_generation` of delta (None: unrecorded)
-    eta_collapse: np.ndarray | None = None
-    hypervolume: np.ndarray | None = None  # final hypervolume (None: unrecorded)
-    hypervolume_reference: tuple[float, float] | None = None  # its (f1, f2) reference point
-    fixed_f2: tuple[str, ...] = ()  # algorithms whose f2 takes one value on every kept front
-
-
-def evaluations_to_fraction(
-    best_distance: np.ndarray, num_survivors: np.ndarray, population: int, fraction: float
-) -> np.ndarray:
-    """Evaluations until best f1 first reaches `fraction` of the run's final best f1.
-
-    Args:
-      best_distance: (G, ...) best f1 after generations 1..G.
-      num_survivors: (G, ...) survivors kept in generations 1..G (not evaluated again).
-      population: N.
-    Returns:
-      float64 (...): N + sum_{g' <= g} (N - survivors_g'), g the first generation reaching the
-      target; NaN where the final best f1 is not positive.
-    """
-    best = np.asarray(best_distance, np.float64)
-    final = best[-1]
-    reached = best >= fraction * final
-    first = np.argmax(reached, axis=0)  # reached[-1] is true, so a generation exists
-    spent = population + np.cumsum(population - np.asarray(num_survivors, np.float64), axis=0)
-    cost = np.take_along_axis(spent, first[None], axis=0)[0]
-    return np.where(final > 0, cost, np.nan)
-
-
-def collapse_generation(low_share: np.ndarray, generation: np.ndarray) -> np.ndarray:
-    """The generation at which a self-adapted rate collapsed: the first whose whole population
-    has the rate below study.LOW_RATE.
-
-    Args:
-      low_share: (G, ...) share of the population with the rate below LOW_RATE, NaN where the
-        algorithm self-adapts no rates (or, for a resumed old run, where it was not recorded).
-      generation: (G,) generation numbers.
-    Returns:
-      float64 (...): that generation; 0 where it never collapsed; NaN where nothing was recorded.
-    """
-    share = np.asarray(low_share, np.float64)
-    collapsed = share >= 1.0
-    first = np.asarray(generation, np.float64)[np.argmax(collapsed, axis=0)]
-    recorded = np.isfinite(share).any(axis=0)
-    return np.where(recorded, np.where(collapsed.any(axis=0), first, 0.0), np.nan)
-
-
-def front_metrics(
-    front_distance: np.ndarray, front_hidden: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(hidden units of the best-f1 point, members, distinct hidden counts) of fronts.
-
-    Args:
-      front_distance, front_hidden: (..., N), NaN off the non-dominated set.
-    Returns:
-      three float64 (...).
-    """
-    f1 = np.asarray(front_distance, np.float64)
-    f2 = np.asarray(front_hidden, np.float64)
-    lead = f1.shape[:-1]
-    best_hidden = np.full(lead, np.nan)
-    size = np.zeros(lead)
-    distinct = np.zeros(lead)
-    for index in np.ndindex(lead):
-        on = ~np.isnan(f1[index])
-        if not on.any():
-            continue
-        points = np.stack([f1[index][on], f2[index][on]], axis=1)
-        best_hidden[index] = np.min(points[points[:, 0] == points[:, 0].max(), 1])
-        size[index] = len(points)
-        distinct[index] = len(np.unique(points[:, 1]))
-    return best_hidden, size, distinct
-
-
-def run_metrics(
-    history: Mapping[str, np.ndarray],
-    algorithms: Sequence[str],
-    architectures: Sequence[str],
-    seeds: Sequence[int],
-    population: int,
-    hypervolume_reference: tuple[float, float] | None = None,
-) -> RunMetrics:
-    """RunMetrics from a study's history (fields with axes (G, A, T, S[, N])); the reference
-    point of its hypervolume field where it has one (study.hypervolume_reference)."""
-    best_hidden, size, distinct = front_metrics(
-        history["front_distance"][-1], history["front_hidden"][-1]
-    )
-    f2 = np.asarray(history["front_hidden"], np.float64)
-    fixed = tuple(
-        alg
-        for a, alg in enumerate(algorithms)
-        if len(np.unique(f2[:, a][~np.isnan(f2[:, a])])) == 1
-    )
-    return RunMetrics(
-        algorithms=tuple(algorithms),
-        architectures=tuple(architectures),
-        seeds=tuple(int(s) for s in seeds),
-        fixed_f2=fixed,
-        best_f1=np.asarray(history["best_distance"][-1], np.float64),
-        best_hidden=best_hidden,
-        front_size=size,
-        distinct_hidden=distinct,
-        evaluations=evaluations_to_fraction(
-            history["best_distance"], history["num_survivors"], population, COST_FRACTION
-        ),
-        **{
-            f"{rate}_collapse": collapse_generation(history[f"low_{rate}"], history["generation"])
-            for rate in ("delta", "eta")
-            if f"low_{rate}" in history  # runs made before issue 23 did not record it
-        },
-        **(
-            {
-                "hypervolume": np.asarray(history["hypervolume"][-1], np.float64),
-                "hypervolume_reference": hypervolume_reference,
-            }
-            if "hypervolume" in history  # runs made before issue 32 did not record it
-            else {}
-        ),
-    )
 
 
 # ----------------------------------------------------------------------------- formatting

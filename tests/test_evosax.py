@@ -17,6 +17,7 @@ from evosax.algorithms import CMA_ES, PGPE, DifferentialEvolution, Open_ES  # no
 from evoloco import algorithms, genome, rollout, study, tables  # noqa: E402
 from evoloco.algorithms.evosax_strategies import STRATEGIES  # noqa: E402
 from evoloco.config import ConfigError, load_config  # noqa: E402
+from evoloco.findings import metrics as fm  # noqa: E402
 from tests.algorithm_problems import brief_jit, runs_through_one_program  # noqa: E402
 
 N, D, G = 8, 6, 4
@@ -349,7 +350,7 @@ def test_cost_section_tests_spann_against_an_evosax_strategy(mixed):
     _, s, _, _, _, h1, h2 = mixed
     history = {k: np.concatenate([np.asarray(a), np.asarray(b)]) for k, a, b in zip(
         study.History._fields, h1, h2, strict=True)}  # fmt: skip
-    m = tables.run_metrics(history, s.algorithms, s.architectures, s.seeds, POP)
+    m = fm.from_history(history, s.algorithms, s.architectures, s.seeds, POP)
     cma = s.algorithms.index("evosax.cma_es")
     best = history["best_distance"]  # (G, A, T, S)
     for t in range(len(ARCHS)):

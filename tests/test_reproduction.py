@@ -18,6 +18,7 @@ import scipy.stats
 from evoloco import cli, commands, provenance, rundir, stats
 from evoloco import config as cfg
 from evoloco.findings import claims as cl
+from evoloco.findings import metrics as fm
 from evoloco.findings import page, runs
 from evoloco.findings import statistics as st
 
@@ -301,8 +302,8 @@ def test_evaluations_per_controller_by_hand():
     f2 = np.full(SHAPE + (10,), np.nan)
     f2[..., :4] = [0, 2, 2, 5]
     h["front_hidden"] = np.broadcast_to(f2, (3,) + f2.shape)
-    np.testing.assert_array_equal(cl.evaluations_spent(h["num_survivors"], 10), 28.0)
-    np.testing.assert_array_equal(cl.distinct_counts(f2), 3.0)
+    np.testing.assert_array_equal(fm.evaluations_spent(h["num_survivors"], 10), 28.0)
+    np.testing.assert_array_equal(fm.distinct_counts(f2), 3.0)
     rows = cl.judge_cost(make_run(history=h, population=10, generations=3), ())
     assert [r.finding for r in rows] == [
         f"evaluations per controller, SPANN vs {a}" for a in ALGS[1:]
@@ -333,7 +334,7 @@ def test_a_strategy_that_cannot_vary_f2_gives_n_a():
     f2[:, 3, ..., 0] = 15.0  # the weighted sum's fronts: one point at 15 hidden units, always
     h["front_hidden"] = f2
     run = make_run(history=h, front_f2=f2[-1])
-    assert cl.fixed_f2(run) == ["weighted_sum"]
+    assert fm.run_fixed_f2(run) == ("weighted_sum",)
     for judge in (cl.judge_cost, cl.judge_controllers):
         verdicts = {r.finding.split(" vs ")[1]: r.verdict for r in judge(run, ())}
         assert verdicts["weighted_sum"].word == "n/a"
@@ -411,7 +412,7 @@ def test_controllers_and_diversity_rows():
     ]
     # D is exactly 3 (SDE) or 0 (PDE, the weighted sum: the same 5) on every seed
     assert [r.verdict.word for r in controllers] == ["inconclusive", "agrees", "inconclusive"]
-    np.testing.assert_array_equal(cl.distinct_counts(f2).mean(axis=0)[2], 2.0)
+    np.testing.assert_array_equal(fm.distinct_counts(f2).mean(axis=0)[2], 2.0)
     assert word(cl.judge_diversity(run, ())) == "agrees"
     # the weighted sum's front twice as diverse as SPANN's: SPANN significantly fewer
     wide = np.full(f2.shape[:-1] + (10,), np.nan)

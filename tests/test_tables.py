@@ -9,6 +9,7 @@ import scipy.stats
 
 from evoloco import config as cfg
 from evoloco import report, runner, tables
+from evoloco.findings import metrics as fm
 from evoloco.findings import statistics as st
 
 ALGS = ("spann", "pde", "sde", "weighted_sum")
@@ -20,7 +21,7 @@ def metrics(best_f1=None, evaluations=None, seed=0):
     rng = np.random.default_rng(seed)
     shape = (len(ALGS), len(ARCHS), len(SEEDS))
     noise = lambda scale: rng.normal(0, scale, shape)  # noqa: E731
-    return tables.RunMetrics(
+    return fm.RunMetrics(
         algorithms=ALGS,
         architectures=ARCHS,
         seeds=SEEDS,
@@ -38,7 +39,7 @@ def test_evaluations_to_fraction_brute_force():
     best = np.maximum.accumulate(rng.random((g, runs)), axis=0)
     best[:, 3] = -np.abs(best[:, 3])  # a run that never walks forward
     survivors = rng.integers(3, 17, (g, runs))
-    got = tables.evaluations_to_fraction(best, survivors, n, 0.9)
+    got = fm.evaluations_to_fraction(best, survivors, n, 0.9)
     for r in range(runs):
         if best[-1, r] <= 0:
             assert np.isnan(got[r])
@@ -54,7 +55,7 @@ def test_evaluations_to_fraction_brute_force():
 def test_front_metrics_brute_force():
     f1 = np.array([[0.3, 0.3, 0.2, 0.1, np.nan], [np.nan] * 5, [0.5, 0.4, 0.4, np.nan, 0.1]])
     f2 = np.array([[4.0, 4.0, 2.0, 0.0, np.nan], [np.nan] * 5, [9.0, 3.0, 3.0, np.nan, 1.0]])
-    hidden, size, distinct = tables.front_metrics(f1, f2)
+    hidden, size, distinct = fm.front_metrics(f1, f2)
     np.testing.assert_array_equal(hidden, [4.0, np.nan, 9.0])
     np.testing.assert_array_equal(size, [4, 0, 4])  # every genome on the front, clones too
     np.testing.assert_array_equal(distinct, [3, 0, 3])
@@ -231,7 +232,7 @@ def test_collapse_generation_by_hand():
             [1.0, 0.0, 0.0, np.nan],
         ]
     )
-    got = tables.collapse_generation(share, np.arange(1, 6))
+    got = fm.collapse_generation(share, np.arange(1, 6))
     np.testing.assert_array_equal(got, [3.0, 0.0, 2.0, np.nan])
 
 

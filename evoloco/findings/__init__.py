@@ -4,6 +4,8 @@ what it gives).
 
     runs        the one run model (Run), loaded from a run directory or a report's results,
                 with its setup and versions checked; the replays of its best genomes
+    metrics     what a run measures (front sizes, controllers delivered, evaluations spent,
+                collapses), once, for the claims and for a report's tables (evoloco.tables)
     statistics  the paired tests, intervals, Holm's correction and the verdict words
     claims      every claim once, as data: its source, its test, and the function that judges it
     setup       where a run's setup departs from the thesis's (the by-design table)

@@ -23,6 +23,7 @@ from typing import NamedTuple
 import numpy as np
 
 from evoloco.findings import statistics as st
+from evoloco.findings.metrics import distinct_counts, evaluations_spent, front_genomes, run_fixed_f2
 from evoloco.findings.runs import MAIN, THESIS_DESIGN, Run
 
 MARGIN = 0.1  # ours: "as good" means within 10% of the other's mean
@@ -69,40 +70,6 @@ class Row(NamedTuple):
 
 
 # ----------------------------------------------------------------------------- measures
-
-
-def evaluations_spent(num_survivors: np.ndarray, population: int) -> np.ndarray:
-    """Evaluations of a whole run: N + sum over the generations of (N - survivors).
-    num_survivors: (G, ...) -> (...)."""
-    return population + np.sum(population - np.asarray(num_survivors, np.float64), axis=0)
-
-
-def distinct_counts(front_f2: np.ndarray) -> np.ndarray:
-    """Distinct hidden-unit counts on non-dominated sets: (..., N), NaN off the set -> (...)."""
-    f2 = np.asarray(front_f2, np.float64)
-    counts = np.zeros(f2.shape[:-1])
-    for index in np.ndindex(f2.shape[:-1]):
-        counts[index] = len(np.unique(f2[index][~np.isnan(f2[index])]))
-    return counts
-
-
-def front_genomes(front_f1: np.ndarray) -> np.ndarray:
-    """Genomes on a non-dominated set, clones included: (..., N) NaN off the set -> (...)."""
-    return np.isfinite(np.asarray(front_f1, np.float64)).sum(axis=-1)
-
-
-def fixed_f2(run: Run) -> list[str]:
-    """The algorithms whose f2 takes one value on every front the run kept (they cannot vary
-    it)."""
-    f2 = run.history["front_hidden"] if run.history is not None else run.front_f2
-    if f2 is None:
-        return []
-    out = []
-    for a, alg in enumerate(run.algorithms):
-        values = np.asarray(f2, np.float64)[:, a] if run.history is not None else f2[a]
-        if len(np.unique(values[~np.isnan(values)])) == 1:
-            out.append(alg)
-    return out
 
 
 def window(generation: np.ndarray) -> tuple[int, st.Verdict | None]:
@@ -164,7 +131,7 @@ def _na(finding: str, why: str) -> list[Result]:
 def _more_than(run, values, finding, what, opposite, sign, digits=3, f2_based=True):
     """A direction row per comparison algorithm: SPANN's `values` (A, T, S) significantly on the
     side `sign` of the other's (other - SPANN has sign `sign`), in every architecture."""
-    fixed = fixed_f2(run) if f2_based else []
+    fixed = run_fixed_f2(run) if f2_based else ()
     out = []
     for other in _others(run):
         name = f"{finding}, SPANN vs {other}"
