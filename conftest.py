@@ -1,11 +1,22 @@
 """Suite-wide collection rules (tests/ and notebooks/): the notebooks and the tests of SLOW belong
 to the slow tier (beside the files marked slow as a whole: the CLI and fault subprocesses, Warp,
-sharding), the files of LONGEST run first, and tests marked multihost are deselected unless the
--m expression names them (`pytest -m multihost tests/test_sharding.py`)."""
+sharding), the files of LONGEST_SLOW and LONGEST run first, and tests marked multihost are
+deselected unless the -m expression names them (`pytest -m multihost tests/test_sharding.py`).
+Every program compiles at XLA's level 0 (XLA_FLAGS, below)."""
 
 import collections
+import os
 
 import pytest
+
+# Every program of a test process (and of the commands and notebooks it starts, which inherit the
+# environment) compiles at XLA's backend level 0 on the CPU: what the runner gives a program of a
+# test's size anyway (evoloco.programs.cpu_options: BRIEF_WORK creature-steps or fewer, or host
+# physics), now also the tests' own jits. 3-4x less compile, code 2x slower: the suite compiles far
+# more than it runs (benchmarks/NOTES.md, "The suite at level 0"). A level set in XLA_FLAGS wins.
+os.environ.setdefault(
+    "XLA_FLAGS", "--xla_force_host_platform_device_count=1 --xla_backend_optimization_level=0"
+)
 
 # Tests that build and run studies or compile MJX-JAX's step: tens of seconds each on 2 cores
 # (benchmarks/results/test_tiers_cpu.json has every test's time). Node ids, or their beginnings.
@@ -71,17 +82,27 @@ LONGEST = (
 )
 
 
+# The slow tier's longest files, slow as a whole (the full suite's times, test_tiers_cpu.json):
+# they go first when selected, ahead of LONGEST, so that no worker is left with one at the end.
+LONGEST_SLOW = (
+    "tests/test_cli.py",
+    "tests/test_warp.py",
+    "tests/test_faults.py",
+    "tests/test_sharding.py",
+)
+
+
 @pytest.hookimpl(tryfirst=True)
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     for item in items:
         if item.path.suffix == ".ipynb" or item.nodeid.startswith(SLOW):
             item.add_marker(pytest.mark.slow)
     tests = collections.Counter(item.nodeid.partition("::")[0] for item in items)
-    first = {name: rank for rank, name in enumerate(LONGEST)}
+    first = {name: rank for rank, name in enumerate(LONGEST_SLOW + LONGEST)}
 
     def order(item: pytest.Item) -> tuple[int, int]:  # stable: a file's tests stay together
         file = item.nodeid.partition("::")[0]
-        return first.get(file, len(LONGEST)), -tests[file]
+        return first.get(file, len(first)), -tests[file]
 
     items.sort(key=order)
     if "multihost" in (config.option.markexpr or ""):

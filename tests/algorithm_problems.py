@@ -142,17 +142,18 @@ def runs_through_one_program(algs, evolve, *args):
     """evolve(alg, *args, params) of each alg of `algs` (algorithms of one kind, their options
     apart), all through ONE compiled program (params traced: made for algs[0], traced once), each
     asserted to be bit for bit evolve(alg, *args) compiled alone (alg's params closed over as
-    constants, the study's way). Returns the runs, in the order of `algs`."""
+    constants, the study's way). Every program compiles at BRIEF_LEVEL (`brief_jit`), the level
+    a C run compiles its algorithms at. Returns the runs, in the order of `algs`."""
     assert len({type(alg.params) for alg in algs}) == 1
 
     def one_program(*args_then_params):
         return evolve(algs[0], *args_then_params)
 
     chex.clear_trace_counter()
-    shared = jax.jit(chex.assert_max_traces(one_program, n=1))
+    shared = brief_jit(chex.assert_max_traces(one_program, n=1))
     runs = []
     for alg in algs:
-        alone = jax.jit(functools.partial(evolve, alg))(*args)
+        alone = brief_jit(functools.partial(evolve, alg))(*args)
         runs.append(shared(*args, alg.params))
         assert_same_bits(runs[-1], alone)
     return runs

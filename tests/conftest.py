@@ -1,6 +1,6 @@
 import os
 
-os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=1")
+os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=1")  # ../conftest.py
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 
 import jax

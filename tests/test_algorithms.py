@@ -25,6 +25,7 @@ from tests.algorithm_problems import (
     CHEAP_POP,
     KEY,
     assert_same_bits,
+    brief_jit,
     cheap_population,
     make,
     make_cheap,
@@ -228,9 +229,9 @@ def test_params_vmap_like_seeds():
         return al.run(alg, state, key, fixed_order, RUNTIME_GENERATIONS, params)
 
     batch = jax.tree.map(lambda *x: np.stack(x), *[a.params for a in algs])
-    lanes = jax.jit(jax.vmap(evolve))(batch)
+    lanes = brief_jit(jax.vmap(evolve))(batch)
     for i, alg in enumerate(algs):
-        state, info = jax.jit(functools.partial(evolve, None, alg))()
+        state, info = brief_jit(functools.partial(evolve, None, alg))()
         lane_state, lane_info = jax.tree.map(lambda x, i=i: x[i], lanes)
         assert_same_bits(lane_state, state)
         means = ("mean_delta", "mean_eta")
