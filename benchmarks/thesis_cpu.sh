@@ -7,6 +7,9 @@
 #   bash benchmarks/thesis_cpu.sh resume   carry the committed run on, in the background
 #   bash benchmarks/thesis_cpu.sh stop     SIGTERM; wait for the checkpoint; a line in pieces.txt
 #   bash benchmarks/thesis_cpu.sh status   generation reached, s/generation, hours left
+#   bash benchmarks/thesis_cpu.sh preview DIR   the report and the reproduction page of the run
+#                                          as its last checkpoint holds it, made in DIR (a copy;
+#                                          the run is not touched and may go on meanwhile)
 #
 # The run goes under `nice -n 19`, so that it takes only what other work leaves idle. It runs the
 # code of the commit that started it (commit.txt), checked out as a git worktree under .thesis/
@@ -167,8 +170,22 @@ if speed.exists():
           f"generation, {speed.name})")
 EOF
     ;;
+  preview)
+    out=${2:-}
+    [ -n "$out" ] || die "usage: bash benchmarks/thesis_cpu.sh preview DIR"
+    [ -e "$out" ] && die "$out exists: name a new directory"
+    [ -f "$run/checkpoint.npz" ] || die "no checkpoint in $run yet"
+    mkdir -p "$out"
+    # the files a report reads; the checkpoint is replaced atomically, so a copy taken while the
+    # run goes on is one whole checkpoint
+    cp "$run"/{checkpoint.npz,config.yaml,versions.json,metrics.jsonl} "$out/"
+    for f in setup.json commit.txt pieces.txt; do [ -f "$run/$f" ] && cp "$run/$f" "$out/"; done
+    PYTHONPATH=$repo nice -n 10 "$python" -m evoloco.cli report "$out"
+    PYTHONPATH=$repo nice -n 10 "$python" -m evoloco.cli reproduce "$out" --out "$out/reproduction.md"
+    echo "thesis_cpu: the report of generation $(generation) is in $out (summary.md, comparisons.md, reproduction.md, plots/)"
+    ;;
   *)
-    echo "usage: bash benchmarks/thesis_cpu.sh start|resume|stop|status" >&2
+    echo "usage: bash benchmarks/thesis_cpu.sh start|resume|stop|status|preview DIR" >&2
     exit 2
     ;;
 esac
