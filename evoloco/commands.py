@@ -294,15 +294,11 @@ def _run_sweep_dir(parent: Path, overrides: list[str], stop: runner.StopRequest)
     """Every point of the sweep in `parent`: those of one shape side by side in one program
     (runner.sweep_groups, runner.run_group), then the report of each."""
     labels = rundir.sweep_points(parent)
-    points = []
-    for i, label in enumerate(labels):
-        run_dir = parent / label
-        config = rundir.load_run_config(run_dir, overrides)
-        if rundir.finished_generations(run_dir) >= config.evolution.generations:
-            log(f"[{i + 1}/{len(labels)}] {label}: complete")
-            continue
-        log(f"[{i + 1}/{len(labels)}] {label}: to run")
-        points.append(runner.Point(config, run_dir))
+    dirs = [parent / label for label in labels]
+    points = [runner.Point(rundir.load_run_config(d, overrides), d) for d in dirs]
+    for i, (label, point) in enumerate(zip(labels, points, strict=True)):
+        state = "complete" if runner.finished(point) else "to run"
+        log(f"[{i + 1}/{len(labels)}] {label}: {state}")
     for group in runner.sweep_groups(points):
         try:
             runner.run_group(group, stop)

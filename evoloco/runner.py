@@ -56,6 +56,7 @@ __all__ = [
     "Stopped",
     "check_physics_versions",
     "chunk_name",
+    "finished",
     "forget_programs",
     "run",
     "run_group",
@@ -171,13 +172,19 @@ def run(
     return _run(config, engine, path, resume, stop, on, callbacks)
 
 
+def finished(point: Point) -> bool:
+    """Whether the point's run directory holds its results to the config's last generation."""
+    return rundir.finished_generations(point.run_dir) >= point.config.evolution.generations
+
+
 def sweep_groups(points: Sequence[Point]) -> list[list[Point]]:
-    """The unfinished sweep points `points` (run directories rundir.create_sweep made), grouped
-    into programs: points of one shape (study.shape_key: they differ only in the algorithms'
-    runtime options) at one generation go together; in the order of their first points."""
+    """The unfinished sweep points `points` (run directories rundir.create_sweep made; `finished`
+    ones are left out), grouped into programs: points of one shape (study.shape_key: they differ
+    only in the algorithms' runtime options) at one generation go together; in the order of their
+    first points."""
     groups: dict[tuple, list[Point]] = {}
     for point in points:
-        if rundir.finished_generations(point.run_dir) >= point.config.evolution.generations:
+        if finished(point):
             continue
         checkpoint = point.run_dir / rundir.CHECKPOINT
         at = rundir.checkpoint_generation(checkpoint) if checkpoint.exists() else 0
