@@ -155,12 +155,17 @@ def run(
                 raise
             return rundir.load_results(stopped.run_dir)
     if report_and_video and not finished:
-        _report(done, config)
+        write_report_and_video(done, config)
     return rundir.load_results(done)
 
 
-def _report(run_dir: Path, config: Config) -> None:
-    """The report and video of a run just made, under its lock (as the command line makes them)."""
+def write_report_and_video(
+    run_dir: Path, config: Config, os_error: Callable[[OSError], str] = str
+) -> None:
+    """The report and video of a run just made, under its lock, from what the directory holds
+    then (a resume racing this one cannot leave the older results' report or video last). A
+    video that cannot be made is a warning: the run stands. os_error: the words for a
+    filesystem fault (the command line's name the errno and a fix)."""
     held = rundir.lock(run_dir, wait=True) if devices.is_primary() else contextlib.nullcontext()
     with held:
         log("writing the report (tables, the best genomes replayed, plots)")
@@ -170,4 +175,5 @@ def _report(run_dir: Path, config: Config) -> None:
             try:
                 log(f"video {render.render_run(run_dir)}")
             except (render.RenderError, OSError) as err:  # a full disk: the run stands
-                warn(f"warning: no video: {err}; `evoloco render {run_dir}` makes it later")
+                words = os_error(err) if isinstance(err, OSError) else str(err)
+                warn(f"warning: no video: {words}; `evoloco render {run_dir}` makes it later")

@@ -17,7 +17,7 @@ import threading
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
-from evoloco import chunks, devices, environ, logs, render, report, rundir, runner
+from evoloco import api, chunks, devices, environ, logs, render, report, rundir, runner
 from evoloco import config as config_mod
 from evoloco.config import ConfigError
 from evoloco.findings import page as findings_page
@@ -228,24 +228,8 @@ def _run_and_report(
 
 def _report_run(config: config_mod.Config, run_dir: Path) -> None:
     """The report, video and summary of a run that has just run."""
-    # The report and video are made under the run's lock from what the directory holds then, so
-    # that a resume racing this one cannot leave the older results' report or video last.
-    held = rundir.lock(run_dir, wait=True) if devices.is_primary() else contextlib.nullcontext()
-    with held:
-        log("writing the report (tables, the best genomes replayed, plots)")
-        report.write_report(run_dir, plots=config.run.plots)
-        if config.run.video:
-            log("rendering the video of the best gait")
-            try:
-                log(f"video {render.render_run(run_dir)}")
-            except render.RenderError as err:
-                log(f"warning: no video: {err}; `evoloco render {run_dir}` makes it later")
-            except OSError as err:
-                log(
-                    f"warning: no video: {os_error_line(err, 'render')}; "
-                    f"`evoloco render {run_dir}` makes it later"
-                )
-        say(report.summary_text(run_dir))
+    api.write_report_and_video(run_dir, config, lambda err: os_error_line(err, "render"))
+    say(report.summary_text(run_dir))
 
 
 def cmd_evolve(args: argparse.Namespace, stop: runner.StopRequest) -> int:
