@@ -161,13 +161,22 @@ if times:
     pace = sorted(times)[len(times) // 2]
     print(f"left: {(1000 - reached) * pace / 3600:.1f} h at the recent pace ({pace:.1f} s a "
           f"generation, the median of the last {len(times)})")
-speeds = [run.parent / f"thesis_speed_c_cpu{s}.json" for s in ("_watch", "")]
-speed = next((s for s in speeds if s.exists()), speeds[-1])
-if speed.exists():
-    rows = json.loads(speed.read_text())["rows"]
-    best = min(r["seconds_per_generation"] for r in rows)
+# the newest idle measurement: from the latest checkpoint timed (thesis_speed --from), else the
+# run itself (--watch), else the design from generation 0
+speed = None
+for name in ("_from", "_watch", ""):
+    file = run.parent / f"thesis_speed_c_cpu{name}.json"
+    if file.exists():
+        rows = json.loads(file.read_text())["rows"]
+        row = max(rows, key=lambda r: r.get("from_generation", 0)) if name else \
+            min(rows, key=lambda r: r["seconds_per_generation"])
+        where = f"from generation {row['from_generation']}" if "from_generation" in row else ""
+        speed = (row["seconds_per_generation"], file.name, where)
+        break
+if speed:
+    best, name, where = speed
     print(f"left: {(1000 - reached) * best / 3600:.1f} h at the idle speed ({best:.1f} s a "
-          f"generation, {speed.name})")
+          f"generation{' ' + where if where else ''}, {name})")
 EOF
     ;;
   preview)
