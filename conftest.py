@@ -86,6 +86,7 @@ LONGEST = (
 # they go first when selected, ahead of LONGEST, so that no worker is left with one at the end.
 LONGEST_SLOW = (
     "tests/test_cli.py",
+    "tests/test_cli_runs.py",
     "tests/test_warp.py",
     "tests/test_faults.py",
     "tests/test_sharding.py",

@@ -1,5 +1,5 @@
-"""The `evoloco` command run as a user runs it: a subprocess of this Python (tests/test_cli.py and
-tests/test_faults.py share it)."""
+"""The `evoloco` command run as a user runs it: a subprocess of this Python (tests/test_cli.py,
+test_cli_runs.py and test_faults.py share it)."""
 
 import subprocess
 import sys

@@ -516,7 +516,8 @@ def test_resume_refuses_experiment_flags_like_set(stopped_run, capsys, flags, sh
 
 @pytest.mark.parametrize("argv", [["--generations", "10"], ["--set", "evolution.generations=10"]])
 def test_resume_may_extend_but_not_shorten_a_run(stopped_run, capsys, argv):
-    """quick has 15 generations: a resume may raise them (tests/test_cli.py runs one), not lower."""
+    """quick has 15 generations: a resume may raise them (tests/test_cli_runs.py runs one), not
+    lower."""
     from evoloco import cli
 
     before = _digest(stopped_run)
