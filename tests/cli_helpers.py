@@ -14,6 +14,11 @@ import pytest
 
 from tests.cli_process import evoloco
 
+# imageio starts ffmpeg with fork+exec, which JAX (imported here) warns about needlessly
+MARKS = [
+    pytest.mark.slow,  # the evoloco command as subprocesses
+    pytest.mark.filterwarnings("ignore:os.fork:RuntimeWarning"),
+]  # each CLI test file's pytestmark
 GENERATIONS = 8
 TINY = [
     "--set", "evolution.population=8",

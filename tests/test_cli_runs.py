@@ -38,11 +38,7 @@ from tests.cli_helpers import (
 )
 from tests.cli_process import evoloco
 
-# imageio starts ffmpeg with fork+exec, which JAX (imported here) warns about needlessly
-pytestmark = [
-    pytest.mark.slow,  # the evoloco command as subprocesses
-    pytest.mark.filterwarnings("ignore:os.fork:RuntimeWarning"),
-]
+pytestmark = cli_helpers.MARKS
 env, work, reference = cli_helpers.env, cli_helpers.work, cli_helpers.reference  # fixtures
 
 
