@@ -11,7 +11,7 @@ import scipy.stats
 from evoloco import stats
 from evoloco.findings import claims as cl
 from evoloco.findings import metrics as fm
-from evoloco.findings import page
+from evoloco.findings import page, runs
 from evoloco.findings import statistics as st
 from tests.reproduction_helpers import ALGS, ARCHS, SEEDS, SHAPE, make_run
 
@@ -255,6 +255,30 @@ def hand_history(generations=10, population=30, num_front=5):
         h[f"mean_{rate}"] = np.broadcast_to(ramp, (g,) + SHAPE).copy()
         h[f"bound_{rate}"] = np.zeros((g,) + SHAPE)
     return h
+
+
+def test_a_runs_metrics_come_from_its_history():
+    """findings.metrics on a constructed Run: the final fronts counted by hand (weighted_sum's
+    front cut to one point at 15 hidden units, an f2 it never varies), the 90% cost by hand, and
+    a run that kept no history refused in one line."""
+    h = hand_history(generations=4, population=10)
+    h["front_hidden"][:, 3] = np.nan
+    h["front_hidden"][:, 3, ..., 0] = 15.0
+    h["front_distance"] = np.where(np.isnan(h["front_hidden"]), np.nan, 0.1)
+    h["num_survivors"][:] = 6.0
+    m = fm.run_metrics(make_run(history=h, population=10, generations=4))
+    assert (m.algorithms, m.architectures, m.seeds) == (ALGS, ARCHS, SEEDS)
+    np.testing.assert_array_equal(m.front_size[:3], 5.0)  # f2 = 0..4, all at f1 = 0.1
+    np.testing.assert_array_equal(m.distinct_hidden[:3], 5.0)
+    np.testing.assert_array_equal(m.best_hidden[:3], 0.0)  # the fewest hidden units among ties
+    np.testing.assert_array_equal(m.front_size[3], 1.0)
+    np.testing.assert_array_equal(m.best_hidden[3], 15.0)
+    assert m.fixed_f2 == ("weighted_sum",)
+    # best f1 0.5, 0.667, 0.833, 1.0: 90% first reached in generation 4, after 10 + 4 x (10 - 6)
+    np.testing.assert_array_equal(m.evaluations, 26.0)
+    np.testing.assert_array_equal(m.best_f1, 1.0)
+    with pytest.raises(runs.FindingsError, match="kept no history"):
+        fm.run_metrics(make_run())
 
 
 def test_evaluations_per_controller_by_hand():
