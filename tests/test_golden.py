@@ -19,7 +19,9 @@ from tests.golden.make_golden import FLAGS, STOP_AFTER, STOPPED, UNBROKEN
 def resumed(tmp_path_factory):
     run = tmp_path_factory.mktemp("golden") / "run"
     shutil.copytree(STOPPED, run)
-    env = {k: v for k, v in os.environ.items() if not k.startswith("EVOLOCO_")}
+    # the thesis run's environment: no EVOLOCO_* and no XLA_FLAGS, so that the runner, not the
+    # suite's level 0 (conftest.py), chooses each program's compile level, as it does in the run
+    env = {k: v for k, v in os.environ.items() if not k.startswith("EVOLOCO_") and k != "XLA_FLAGS"}
     done = evoloco(
         ["study", "--resume", run, "--set", "run.stop_after=null", *FLAGS], env, run.parent
     )
