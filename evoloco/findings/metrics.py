@@ -48,10 +48,15 @@ class RunMetrics(NamedTuple):
 # ----------------------------------------------------------------------------- measures
 
 
+def evaluations_by_generation(num_survivors: np.ndarray, population: int) -> np.ndarray:
+    """Evaluations spent up to each generation: N + sum over generations 1..g of (N - survivors)
+    (survivors are not evaluated again). num_survivors: (G, ...) -> (G, ...) float64."""
+    return population + np.cumsum(population - np.asarray(num_survivors, np.float64), axis=0)
+
+
 def evaluations_spent(num_survivors: np.ndarray, population: int) -> np.ndarray:
-    """Evaluations of a whole run: N + sum over the generations of (N - survivors).
-    num_survivors: (G, ...) -> (...)."""
-    return population + np.sum(population - np.asarray(num_survivors, np.float64), axis=0)
+    """Evaluations of a whole run: (G, ...) -> (...)."""
+    return evaluations_by_generation(num_survivors, population)[-1]
 
 
 def evaluations_to_fraction(
@@ -71,7 +76,7 @@ def evaluations_to_fraction(
     final = best[-1]
     reached = best >= fraction * final
     first = np.argmax(reached, axis=0)  # reached[-1] is true, so a generation exists
-    spent = population + np.cumsum(population - np.asarray(num_survivors, np.float64), axis=0)
+    spent = evaluations_by_generation(num_survivors, population)
     cost = np.take_along_axis(spent, first[None], axis=0)[0]
     return np.where(final > 0, cost, np.nan)
 
